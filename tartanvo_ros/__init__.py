@@ -1,0 +1,1 @@
+"""tartanvo_ros"""

@@ -1,0 +1,157 @@
+"""PWC-DC optical-flow network (Sun et al., CVPR 2018) with the layer names of the TartanVO release.
+
+The module layout (attribute names, order, shapes) matches ``flowNet.*`` of ``tartanvo_1914.pkl``
+exactly, so the published weights load unchanged. The forward pass is split into ``encode`` (the
+per-image feature pyramid) and ``decode`` (correlation + coarse-to-fine estimation) so a streaming
+caller can encode each frame once and reuse its pyramid for the next pair.
+
+Output: flow at 1/4 of the input resolution, in the network's normalised units (pixels of the
+full-resolution input divided by ``FLOW_NORM``).
+"""
+from __future__ import annotations
+
+from typing import Callable, List
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from .correlation import MAX_DISPLACEMENT, correlation
+
+FLOW_NORM = 20.0
+"""Flow of the published network is in pixels of the 640x448 input divided by this."""
+
+Pyramid = List[torch.Tensor]
+"""Feature pyramid ``[c1, ..., c6]`` of one image, strides 2..64."""
+
+CorrelationFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+_ENCODER_CHANNELS = (16, 32, 64, 96, 128, 196)
+_DENSE_CHANNELS = (128, 128, 96, 64, 32)
+# Upsampled flow from level l+1 is in units of flow_norm / 4 at 1/4 resolution; scale to level l pixels.
+_WARP_SCALE = {5: 0.625, 4: 1.25, 3: 2.5, 2: 5.0}
+
+
+def _conv(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, kernel_size=3, stride=stride, padding=dilation, dilation=dilation, bias=True),
+        nn.LeakyReLU(0.1),
+    )
+
+
+def _predict_flow(cin: int) -> nn.Conv2d:
+    return nn.Conv2d(cin, 2, kernel_size=3, stride=1, padding=1, bias=True)
+
+
+def _deconv(cin: int, cout: int) -> nn.ConvTranspose2d:
+    return nn.ConvTranspose2d(cin, cout, kernel_size=4, stride=2, padding=1, bias=True)
+
+
+def warp(x: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
+    """Backward-warp ``x`` (B, C, H, W) by ``flow`` (B, 2, H, W) in pixels of x; zero where sampling leaves the image.
+
+    Same rule as the published network: bilinear ``grid_sample`` with ``align_corners=True`` and a
+    validity mask thresholded at 0.9999.
+    """
+    b, _, h, w = x.shape
+    ys, xs = torch.meshgrid(
+        torch.arange(h, device=x.device, dtype=x.dtype), torch.arange(w, device=x.device, dtype=x.dtype), indexing="ij"
+    )
+    gx = 2.0 * (xs + flow[:, 0]) / max(w - 1, 1) - 1.0
+    gy = 2.0 * (ys + flow[:, 1]) / max(h - 1, 1) - 1.0
+    grid = torch.stack((gx, gy), dim=3)
+    out = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    ones = torch.ones((b, 1, h, w), device=x.device, dtype=x.dtype)
+    mask = F.grid_sample(ones, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    return out * (mask >= 0.9999).to(x.dtype)
+
+
+class PWCDCNet(nn.Module):
+    """PWC-DC matching network; ``forward(im1, im2)`` with (B, 3, H, W) inputs, H and W multiples of 64."""
+
+    def __init__(self, md: int = MAX_DISPLACEMENT, correlation_fn: CorrelationFn = correlation) -> None:
+        super().__init__()
+        self.correlation_fn = correlation_fn
+        c = _ENCODER_CHANNELS
+        self.conv1a = _conv(3, c[0], stride=2)
+        self.conv1aa = _conv(c[0], c[0])
+        self.conv1b = _conv(c[0], c[0])
+        self.conv2a = _conv(c[0], c[1], stride=2)
+        self.conv2aa = _conv(c[1], c[1])
+        self.conv2b = _conv(c[1], c[1])
+        self.conv3a = _conv(c[1], c[2], stride=2)
+        self.conv3aa = _conv(c[2], c[2])
+        self.conv3b = _conv(c[2], c[2])
+        self.conv4a = _conv(c[2], c[3], stride=2)
+        self.conv4aa = _conv(c[3], c[3])
+        self.conv4b = _conv(c[3], c[3])
+        self.conv5a = _conv(c[3], c[4], stride=2)
+        self.conv5aa = _conv(c[4], c[4])
+        self.conv5b = _conv(c[4], c[4])
+        self.conv6aa = _conv(c[4], c[5], stride=2)
+        self.conv6a = _conv(c[5], c[5])
+        self.conv6b = _conv(c[5], c[5])
+        self.leakyRELU = nn.LeakyReLU(0.1)
+
+        nd = (2 * md + 1) ** 2
+        dd = [sum(_DENSE_CHANNELS[: i + 1]) for i in range(len(_DENSE_CHANNELS))]
+        # Decoder input width per level: cost volume (+ image features, upsampled flow and features).
+        inputs = {6: nd, 5: nd + c[4] + 4, 4: nd + c[3] + 4, 3: nd + c[2] + 4, 2: nd + c[1] + 4}
+        for level in (6, 5, 4, 3, 2):
+            od = inputs[level]
+            for i, cout in enumerate(_DENSE_CHANNELS):
+                setattr(self, f"conv{level}_{i}", _conv(od + (dd[i - 1] if i else 0), cout))
+            setattr(self, f"predict_flow{level}", _predict_flow(od + dd[-1]))
+            setattr(self, f"deconv{level}", _deconv(2, 2))
+            if level > 2:
+                setattr(self, f"upfeat{level}", _deconv(od + dd[-1], 2))
+
+        od = inputs[2] + dd[-1]
+        self.dc_conv1 = _conv(od, 128, dilation=1)
+        self.dc_conv2 = _conv(128, 128, dilation=2)
+        self.dc_conv3 = _conv(128, 128, dilation=4)
+        self.dc_conv4 = _conv(128, 96, dilation=8)
+        self.dc_conv5 = _conv(96, 64, dilation=16)
+        self.dc_conv6 = _conv(64, 32, dilation=1)
+        self.dc_conv7 = _predict_flow(32)
+
+    def encode(self, image: torch.Tensor) -> Pyramid:
+        """Feature pyramid of one batch of images (B, 3, H, W), BGR in [0, 1]."""
+        if image.dim() != 4 or image.shape[1] != 3 or image.shape[2] % 64 or image.shape[3] % 64:
+            raise ValueError(f"PWC-Net needs (B, 3, H, W) with H, W multiples of 64, got {tuple(image.shape)}")
+        pyramid: Pyramid = []
+        x = image
+        for level in range(1, 7):
+            first = "conv6aa" if level == 6 else f"conv{level}a"
+            second = "conv6a" if level == 6 else f"conv{level}aa"
+            x = getattr(self, f"conv{level}b")(getattr(self, second)(getattr(self, first)(x)))
+            pyramid.append(x)
+        return pyramid
+
+    def _dense_block(self, level: int, x: torch.Tensor) -> torch.Tensor:
+        for i in range(len(_DENSE_CHANNELS)):
+            x = torch.cat((getattr(self, f"conv{level}_{i}")(x), x), 1)
+        return x
+
+    def decode(self, pyr1: Pyramid, pyr2: Pyramid) -> torch.Tensor:
+        """Flow (B, 2, H/4, W/4) from image 1 to image 2, normalised by ``FLOW_NORM``."""
+        corr = self.leakyRELU(self.correlation_fn(pyr1[5], pyr2[5]))
+        x = self._dense_block(6, corr)
+        flow = self.predict_flow6(x)
+        up_flow = self.deconv6(flow)
+        up_feat = self.upfeat6(x)
+        for level in (5, 4, 3, 2):
+            f1, f2 = pyr1[level - 1], pyr2[level - 1]
+            warped = warp(f2, up_flow * _WARP_SCALE[level])
+            corr = self.leakyRELU(self.correlation_fn(f1, warped))
+            x = self._dense_block(level, torch.cat((corr, f1, up_flow, up_feat), 1))
+            flow = getattr(self, f"predict_flow{level}")(x)
+            if level > 2:
+                up_flow = getattr(self, f"deconv{level}")(flow)
+                up_feat = getattr(self, f"upfeat{level}")(x)
+        x = self.dc_conv4(self.dc_conv3(self.dc_conv2(self.dc_conv1(x))))
+        return flow + self.dc_conv7(self.dc_conv6(self.dc_conv5(x)))
+
+    def forward(self, im1: torch.Tensor, im2: torch.Tensor) -> torch.Tensor:
+        """Flow from ``im1`` to ``im2``; both (B, 3, H, W), BGR in [0, 1]."""
+        return self.decode(self.encode(im1), self.encode(im2))
