@@ -1,5 +1,6 @@
 """ROS message <-> numpy adapters (cv_bridge / image_geometry replacement), duck-typed over rclpy and rosbags."""
 from msg_adapters import errors
+from msg_adapters.camera import DISTORTION_COEFFICIENTS, CameraModel, PinholeIntrinsics, is_rectified_topic
 from msg_adapters.image import (
     ENCODINGS,
     EncodingInfo,
@@ -9,20 +10,28 @@ from msg_adapters.image import (
     image_to_numpy,
     numpy_to_image,
 )
+from msg_adapters.outputs import odometry_msg, pose_stamped_msg, transform_stamped_msg
 from msg_adapters.stamps import MAX_STAMP_NS, header_stamp_ns, make_header, ns_to_time, time_to_ns
 
 __all__ = [
+    "DISTORTION_COEFFICIENTS",
     "ENCODINGS",
     "MAX_STAMP_NS",
+    "CameraModel",
     "EncodingInfo",
+    "PinholeIntrinsics",
     "encoding_info",
     "errors",
     "header_stamp_ns",
     "image_to_bgr8",
     "image_to_mono8",
     "image_to_numpy",
+    "is_rectified_topic",
     "make_header",
     "ns_to_time",
     "numpy_to_image",
+    "odometry_msg",
+    "pose_stamped_msg",
     "time_to_ns",
+    "transform_stamped_msg",
 ]
