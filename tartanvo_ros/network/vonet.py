@@ -1,12 +1,12 @@
-"""The two-stage TartanVO network: matching (PWC-DC) then pose (VOFlowRes) on flow + intrinsics layer."""
+"""The two-stage TartanVO network: matching (PWC-DC or DIS) then pose (VOFlowRes) on flow + intrinsics layer."""
 from __future__ import annotations
 
-from typing import Tuple
+from typing import Any, Optional, Tuple
 
 import torch
 import torch.nn as nn
 
-from .pwcnet import PWCDCNet, Pyramid
+from .pwcnet import PWCDCNet
 from .voflowres import VOFlowRes
 
 
@@ -15,27 +15,29 @@ class VONet(nn.Module):
 
     Shapes: images (B, 3, 448, 640) BGR in [0, 1]; intrinsics layer (B, 2, 112, 160);
     returns flow (B, 2, 112, 160) / ``FLOW_NORM`` and pose (B, 6) / ``POSE_STD``.
-    The ``state_dict`` keys are those of the published ``tartanvo_1914.pkl``.
+    With the default PWC-DC matcher the ``state_dict`` keys are those of the published
+    ``tartanvo_1914.pkl``; a parameter-free matcher (DIS) contributes no keys.
     """
 
-    def __init__(self, pose_width: float = 1.0) -> None:
+    def __init__(self, matcher: Optional[nn.Module] = None, pose_width: float = 1.0) -> None:
         super().__init__()
-        self.flowNet = PWCDCNet()
+        self.flowNet = PWCDCNet() if matcher is None else matcher
         self.flowPoseNet = VOFlowRes(width=pose_width)
+
+    def encode(self, image: torch.Tensor) -> Any:
+        """Per-frame features of the matcher (feature pyramid, or grayscale images for DIS)."""
+        return self.flowNet.encode(image)
 
     def pose_from_flow(self, flow: torch.Tensor, intrinsics_layer: torch.Tensor) -> torch.Tensor:
         """Pose (B, 6) from normalised flow (B, 2, 112, 160) and intrinsics layer (B, 2, 112, 160)."""
-        return self.flowPoseNet(torch.cat((flow, intrinsics_layer), dim=1))
+        return self.flowPoseNet(torch.cat((flow, intrinsics_layer.to(flow.dtype)), dim=1))
 
-    def forward_pyramids(
-        self, pyr1: Pyramid, pyr2: Pyramid, intrinsics_layer: torch.Tensor
-    ) -> Tuple[torch.Tensor, torch.Tensor]:
-        """Both stages from cached feature pyramids (streaming: each frame encoded once)."""
-        flow = self.flowNet.decode(pyr1, pyr2)
+    def forward_features(self, feats1: Any, feats2: Any, intrinsics_layer: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+        """Both stages from cached per-frame features (streaming: each frame encoded once)."""
+        flow = self.flowNet.decode(feats1, feats2)
         return flow, self.pose_from_flow(flow, intrinsics_layer)
 
     def forward(
         self, img1: torch.Tensor, img2: torch.Tensor, intrinsics_layer: torch.Tensor
     ) -> Tuple[torch.Tensor, torch.Tensor]:
-        flow = self.flowNet(img1, img2)
-        return flow, self.pose_from_flow(flow, intrinsics_layer)
+        return self.forward_features(self.encode(img1), self.encode(img2), intrinsics_layer)

@@ -1,0 +1,190 @@
+"""Loading and saving TartanVO checkpoints, safely (``torch.load(weights_only=True)``) and strictly.
+
+Two formats are accepted:
+- the authors' release (``tartanvo_1914.pkl``): a bare state dict of the two-stage network, 248 tensors,
+  optionally with the ``module.`` prefix of ``nn.DataParallel``, zip or legacy (PyTorch 1.4) serialisation;
+- the project's own format: ``{"format": FORMAT_NAME, "version": 1, "state_dict": ..., "metadata": ...}``
+  where ``metadata`` records the architecture (matcher, pose-net width), ``pose_std``, ``flow_norm`` and
+  what the model was trained on. Weights may be stored in float16; they are loaded as float32.
+
+Every problem (missing file, truncated file, unsafe pickle, missing/unexpected keys, wrong shapes) raises
+``CheckpointError`` naming it; a model is never returned with weights that were not loaded.
+"""
+from __future__ import annotations
+
+import datetime
+import os
+import pickle
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Union
+
+import torch
+import torch.nn as nn
+
+from .errors import CheckpointError
+from .network import FLOW_NORM, POSE_STD, DISMatcher, VONet
+
+FORMAT_NAME = "tartanvo_ros.checkpoint"
+FORMAT_VERSION = 1
+MATCHERS = ("network", "dis")
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+@dataclass(frozen=True)
+class ModelMetadata:
+    """What a checkpoint contains and how its outputs are scaled."""
+
+    matcher: str = "network"  # "network" (PWC-DC weights in the file) or "dis" (OpenCV DIS, no weights)
+    pose_width: float = 1.0
+    pose_std: tuple = POSE_STD
+    flow_norm: float = FLOW_NORM
+    dis_preset: str = "medium"
+    trained_on: str = "TartanAir (authors' release tartanvo_1914.pkl)"
+    training: Dict[str, Any] = field(default_factory=dict)
+    source: str = "official"
+
+    def __post_init__(self) -> None:
+        if self.matcher not in MATCHERS:
+            raise CheckpointError(f"metadata.matcher must be one of {MATCHERS}, got {self.matcher!r}")
+        if len(self.pose_std) != 6:
+            raise CheckpointError(f"metadata.pose_std must have 6 numbers, got {list(self.pose_std)}")
+
+
+def build_model(meta: ModelMetadata) -> VONet:
+    """An untrained two-stage network with the architecture described by ``meta``."""
+    matcher = DISMatcher(meta.dis_preset) if meta.matcher == "dis" else None
+    return VONet(matcher=matcher, pose_width=meta.pose_width)
+
+
+def _read(path: Path) -> Any:
+    if not path.exists():
+        raise CheckpointError(f"checkpoint file not found: {path}")
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint path is not a file: {path}")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"checkpoint file is empty: {path}")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        raise CheckpointError(
+            f"refused to load {path}: it holds pickled objects other than tensors and plain containers "
+            f"(weights_only loading; such a file could run code). Details: {exc}"
+        ) from exc
+    except (RuntimeError, EOFError, OSError, ValueError, KeyError, IndexError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"cannot read {path}: truncated, corrupt or not a PyTorch checkpoint ({exc})") from exc
+
+
+def _strip_prefix(state: Mapping[str, Any]) -> Dict[str, Any]:
+    keys = list(state.keys())
+    if keys and all(isinstance(k, str) and k.startswith("module.") for k in keys):
+        return {k[len("module.") :]: v for k, v in state.items()}
+    return dict(state)
+
+
+def _check_state(model: nn.Module, state: Mapping[str, Any], path: Path) -> Dict[str, torch.Tensor]:
+    expected = model.state_dict()
+    not_tensor = [k for k, v in state.items() if not isinstance(v, torch.Tensor)]
+    if not_tensor:
+        raise CheckpointError(f"{path}: entries that are not tensors: {not_tensor[:5]}")
+    missing = [k for k in expected if k not in state]
+    unexpected = [k for k in state if k not in expected]
+    problems = []
+    if missing:
+        problems.append(f"{len(missing)} missing key(s), e.g. {missing[:5]}")
+    if unexpected:
+        problems.append(f"{len(unexpected)} unexpected key(s), e.g. {unexpected[:5]}")
+    shapes = [
+        f"{k}: file {tuple(state[k].shape)} vs network {tuple(v.shape)}"
+        for k, v in expected.items()
+        if k in state and tuple(state[k].shape) != tuple(v.shape)
+    ]
+    if shapes:
+        problems.append(f"{len(shapes)} shape mismatch(es): {shapes[:5]}")
+    if problems:
+        raise CheckpointError(f"{path} does not fit the network: " + "; ".join(problems))
+    bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise CheckpointError(f"{path}: non-finite weights in {bad[:5]}")
+    return {k: v.to(expected[k].dtype) for k, v in state.items()}
+
+
+def _metadata_from(raw: Mapping[str, Any], path: Path) -> ModelMetadata:
+    if raw.get("version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path}: unsupported checkpoint version {raw.get('version')!r} (need {FORMAT_VERSION})")
+    meta = raw.get("metadata")
+    if not isinstance(meta, Mapping):
+        raise CheckpointError(f"{path}: project checkpoint without a 'metadata' dictionary")
+    known = {f for f in ModelMetadata.__dataclass_fields__}
+    unknown = set(meta) - known
+    if unknown:
+        raise CheckpointError(f"{path}: unknown metadata field(s) {sorted(unknown)}")
+    values = dict(meta)
+    if "pose_std" in values:
+        values["pose_std"] = tuple(float(x) for x in values["pose_std"])
+    return ModelMetadata(**values)
+
+
+def read_checkpoint(path: PathLike) -> "tuple[ModelMetadata, Dict[str, torch.Tensor]]":
+    """Metadata and (unchecked) state dict of a checkpoint file in either format."""
+    p = Path(path)
+    raw = _read(p)
+    if not isinstance(raw, Mapping):
+        raise CheckpointError(f"{p}: not a checkpoint (top-level object is {type(raw).__name__}, not a dictionary)")
+    if raw.get("format") == FORMAT_NAME:
+        meta = _metadata_from(raw, p)
+        state = raw.get("state_dict")
+        if not isinstance(state, Mapping):
+            raise CheckpointError(f"{p}: project checkpoint without a 'state_dict' dictionary")
+        return meta, _strip_prefix(state)
+    if not raw or not all(isinstance(k, str) for k in raw):
+        raise CheckpointError(f"{p}: not a checkpoint (no string-keyed tensors)")
+    return ModelMetadata(), _strip_prefix(raw)
+
+
+def load_checkpoint(path: PathLike, device: Union[str, torch.device] = "cpu", matcher: Optional[str] = None) -> VONet:
+    """The two-stage model of a checkpoint, in eval mode on ``device``.
+
+    ``matcher`` overrides the matching stage: ``"dis"`` runs OpenCV DIS in front of the file's pose
+    network (the file's PWC-Net weights, if any, are still checked but not used); ``"network"``
+    requires PWC-Net weights in the file. The model carries its ``ModelMetadata`` as ``model.metadata``.
+    """
+    meta, state = read_checkpoint(path)
+    model = build_model(meta)
+    checked = _check_state(model, state, Path(path))
+    model.load_state_dict(checked, strict=True)
+    if matcher is not None and matcher != meta.matcher:
+        if matcher not in MATCHERS:
+            raise CheckpointError(f"matcher must be one of {MATCHERS}, got {matcher!r}")
+        if matcher == "network":
+            raise CheckpointError(f"{path} has no matching-network weights (matcher={meta.matcher!r}); use matcher='dis'")
+        meta = ModelMetadata(**{**asdict(meta), "matcher": matcher})
+        model.flowNet = DISMatcher(meta.dis_preset)
+    model.metadata = meta  # type: ignore[assignment]
+    return model.to(device).eval()
+
+
+def save_checkpoint(model: VONet, meta: ModelMetadata, path: PathLike, half: bool = False) -> None:
+    """Write ``model`` in the project's format, atomically (temp file + rename). ``half`` stores float16."""
+    state = {k: (v.half() if half and v.is_floating_point() else v).detach().cpu().clone() for k, v in model.state_dict().items()}
+    info = asdict(meta)
+    info["pose_std"] = list(meta.pose_std)
+    info["training"] = {**info["training"], "saved_utc": datetime.datetime.now(datetime.timezone.utc).isoformat()}
+    payload = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "state_dict": state, "metadata": info}
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(payload, fh)
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def default_checkpoint_path() -> Path:
+    """The model bundled with the package (DIS matcher + our trained pose network)."""
+    return Path(__file__).resolve().parent / "models" / "tartanvo_ros_default.pt"

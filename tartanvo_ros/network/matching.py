@@ -1,0 +1,69 @@
+"""Matching stages with one contract: encode a frame once, then flow between two encoded frames.
+
+Both return flow as the published PWC-Net does: (B, 2, H/4, W/4), in pixels of the full-resolution
+input divided by ``FLOW_NORM`` (20). ``PWCDCNet`` is the learned matcher; ``DISMatcher`` wraps
+OpenCV's DIS optical flow (run at full resolution, then area-downscaled to 1/4).
+"""
+from __future__ import annotations
+
+from typing import List
+
+import cv2
+import numpy as np
+import torch
+import torch.nn as nn
+
+from .pwcnet import FLOW_NORM
+
+DIS_PRESETS = {
+    "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+    "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+    "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
+}
+
+
+def bgr_tensor_to_gray_u8(image: torch.Tensor) -> List[np.ndarray]:
+    """(B, 3, H, W) BGR float in [0, 1] -> list of contiguous (H, W) uint8 grayscale images."""
+    arr = (image.detach().clamp(0, 1) * 255.0).round().to(torch.uint8).permute(0, 2, 3, 1).cpu().numpy()
+    return [np.ascontiguousarray(cv2.cvtColor(a, cv2.COLOR_BGR2GRAY)) for a in arr]
+
+
+class DISMatcher(nn.Module):
+    """OpenCV DIS optical flow as a drop-in for the matching network (no learnable parameters).
+
+    ``encode`` takes (B, 3, H, W) BGR in [0, 1] like PWC-Net (or use ``encode_gray`` with uint8 images);
+    ``decode`` returns (B, 2, H/4, W/4) flow / ``FLOW_NORM``.
+    """
+
+    def __init__(self, preset: str = "medium") -> None:
+        super().__init__()
+        if preset not in DIS_PRESETS:
+            raise ValueError(f"unknown DIS preset {preset!r}; choose one of {sorted(DIS_PRESETS)}")
+        self.preset = preset
+        self._dis = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
+
+    def encode(self, image: torch.Tensor) -> List[np.ndarray]:
+        return bgr_tensor_to_gray_u8(image)
+
+    @staticmethod
+    def encode_gray(gray: np.ndarray) -> List[np.ndarray]:
+        """Features of one (H, W) uint8 grayscale frame."""
+        if gray.dtype != np.uint8 or gray.ndim != 2:
+            raise ValueError(f"DIS needs (H, W) uint8 grayscale, got {gray.dtype} {gray.shape}")
+        return [np.ascontiguousarray(gray)]
+
+    def flow_pixels(self, gray1: np.ndarray, gray2: np.ndarray) -> np.ndarray:
+        """Full-resolution DIS flow (H, W, 2) float32 in pixels, from gray1 to gray2."""
+        return self._dis.calc(gray1, gray2, None)
+
+    def decode(self, feats1: List[np.ndarray], feats2: List[np.ndarray]) -> torch.Tensor:
+        flows = []
+        for g1, g2 in zip(feats1, feats2):
+            h, w = g1.shape
+            full = self.flow_pixels(g1, g2)
+            quarter = cv2.resize(full, (w // 4, h // 4), interpolation=cv2.INTER_AREA)
+            flows.append(torch.from_numpy(np.ascontiguousarray(quarter.transpose(2, 0, 1))) / FLOW_NORM)
+        return torch.stack(flows, 0)
+
+    def forward(self, im1: torch.Tensor, im2: torch.Tensor) -> torch.Tensor:
+        return self.decode(self.encode(im1), self.encode(im2))

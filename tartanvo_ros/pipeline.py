@@ -1,0 +1,236 @@
+"""The stateful frame-to-frame VO session shared by the ROS node and the replay harness (no ROS imports).
+
+Per frame: prepare the image (resize/crop to 640x448, intrinsics layer), encode it once for the matcher,
+compute flow to the previous frame, run the pose network, de-normalise with ``pose_std`` and convert the
+motion from the TartanAir camera frame to the ROS optical frame.
+
+Outputs are in the camera's optical frame: ``T_prev_curr`` (4x4) is the pose of the current camera in the
+previous camera's optical frame, with a unit-length translation (monocular: direction only).
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from .errors import InputError
+from .geometry import R_TARTAN_OPTICAL, change_basis, make_transform, matrix_from_rotvec, se3_inverse
+from .network import DISMatcher, VONet
+from .preprocess import (
+    NET_HEIGHT,
+    NET_WIDTH,
+    ImageTransform,
+    Intrinsics,
+    apply_transform,
+    intrinsics_layer,
+    network_transform,
+    to_network_tensor_layout,
+)
+
+LOG = logging.getLogger(__name__)
+FloatArray = npt.NDArray[np.float64]
+
+TEXTURE_GRADIENT_THRESHOLD = 8.0
+"""Sobel magnitude (grey levels per pixel) above which a pixel counts as textured."""
+
+
+@dataclass(frozen=True)
+class MotionEstimate:
+    """Relative motion between two frames, plus the evidence the covariance model uses."""
+
+    T_prev_curr: FloatArray
+    """Pose of the current optical frame in the previous one; translation has unit length."""
+    translation_norm_raw: float
+    """Norm of the de-normalised network translation before it was made unit length (a confidence cue)."""
+    flow_median_px: float
+    """Median flow magnitude in pixels of the 640x448 network image."""
+    texture_fraction: float
+    """Fraction of textured pixels (Sobel magnitude > TEXTURE_GRADIENT_THRESHOLD) in the current frame."""
+    epipolar_residual_px: float
+    """Median Sampson distance (px) of the flow to the epipolar geometry of the estimated motion."""
+    inference_ms: float
+
+
+@dataclass
+class _Frame:
+    stamp_ns: int
+    features: Any
+    texture_fraction: float
+
+
+@dataclass
+class PipelineConfig:
+    device: str = "cpu"
+    max_gap_ns: int = 1_000_000_000
+    """Pairs further apart than this are not matched: pairing restarts at the newer frame."""
+
+
+def motion_from_network_output(pose_normalised: npt.ArrayLike, pose_std: "tuple[float, ...]") -> "tuple[FloatArray, float]":
+    """(6,) network output -> (T_prev_curr in the optical frame with unit translation, raw translation norm).
+
+    The network predicts ``[t, r] / pose_std`` in the TartanAir frame (x forward, y right, z down),
+    with ``r`` a rotation vector and the motion ``T_t^-1 T_{t+1}``.
+    """
+    p = np.asarray(pose_normalised, dtype=np.float64).reshape(6) * np.asarray(pose_std, dtype=np.float64)
+    t, r = p[:3], p[3:]
+    norm = float(np.linalg.norm(t))
+    direction = t / norm if norm > 1e-12 else np.zeros(3)
+    T_tartan = make_transform(matrix_from_rotvec(r), direction)
+    return change_basis(T_tartan, R_TARTAN_OPTICAL.T), norm
+
+
+def texture_fraction(gray: npt.NDArray[np.uint8]) -> float:
+    """Fraction of pixels whose Sobel gradient magnitude exceeds ``TEXTURE_GRADIENT_THRESHOLD``."""
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
+    mag = cv2.magnitude(gx, gy) / 8.0  # Sobel 3x3 gain is 8 per unit gradient
+    return float(np.mean(mag > TEXTURE_GRADIENT_THRESHOLD))
+
+
+def epipolar_residual_px(flow_quarter_px: FloatArray, k: Intrinsics, T_prev_curr: FloatArray) -> float:
+    """Median Sampson distance (pixels) of the quarter-resolution flow under the motion ``T_prev_curr``.
+
+    ``flow_quarter_px``: (2, 112, 160) flow in pixels of the 640x448 image, sampled at the cell centres.
+    """
+    _, hq, wq = flow_quarter_px.shape
+    xs = np.arange(wq) * 4 + 1.5
+    ys = np.arange(hq) * 4 + 1.5
+    gx, gy = np.meshgrid(xs, ys)
+    u1 = np.stack((gx.ravel(), gy.ravel()), 1)
+    u2 = u1 + flow_quarter_px.reshape(2, -1).T
+    kinv = np.linalg.inv(np.array([[k.fx, 0, k.cx - 0.5], [0, k.fy, k.cy - 0.5], [0, 0, 1.0]]))
+    x1 = np.c_[u1, np.ones(len(u1))] @ kinv.T
+    x2 = np.c_[u2, np.ones(len(u2))] @ kinv.T
+    T_curr_prev = se3_inverse(T_prev_curr)
+    r, t = T_curr_prev[:3, :3], T_curr_prev[:3, 3]
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    e = tx @ r  # x2^T E x1 = 0 for normalised coordinates
+    ex1 = x1 @ e.T
+    etx2 = x2 @ e
+    num = np.einsum("ij,ij->i", x2, ex1) ** 2
+    den = ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2
+    sampson = np.sqrt(num / np.maximum(den, 1e-18))
+    focal = 0.5 * (k.fx + k.fy)
+    return float(np.median(sampson) * focal)
+
+
+class VOSession:
+    """Frame-to-frame visual odometry over a stream of images of one camera.
+
+    ``process`` returns the motion from the previous accepted frame, or ``None`` for the first frame
+    (or after a restart). It raises ``InputError`` for an unusable frame and leaves the state as it was.
+    """
+
+    def __init__(self, model: VONet, config: Optional[PipelineConfig] = None) -> None:
+        self.config = config or PipelineConfig()
+        self.device = torch.device(self.config.device)
+        self.model = model.to(self.device).eval()
+        meta = getattr(model, "metadata", None)
+        self.pose_std: "tuple[float, ...]" = tuple(meta.pose_std) if meta is not None else (0.13,) * 3 + (0.013,) * 3
+        self.flow_norm: float = float(meta.flow_norm) if meta is not None else 20.0
+        self._is_dis = isinstance(model.flowNet, DISMatcher)
+        self._prev: Optional[_Frame] = None
+        self._transform: Optional[ImageTransform] = None
+        self._transform_key: Optional["tuple[int, int]"] = None
+        self._layer_key: Optional[Intrinsics] = None
+        self._layer: Optional[torch.Tensor] = None
+        self._net_intrinsics: Optional[Intrinsics] = None
+
+    def reset(self) -> None:
+        """Forget the previous frame (the next frame starts a new pair)."""
+        self._prev = None
+
+    @property
+    def has_previous(self) -> bool:
+        return self._prev is not None
+
+    def _prepare_geometry(self, k: Intrinsics, width: int, height: int) -> None:
+        if (k.width, k.height) != (width, height):
+            raise InputError(f"image is {width}x{height} but the intrinsics are for {k.width}x{k.height}")
+        if self._transform_key != (width, height):
+            self._transform = network_transform(width, height)
+            self._transform_key = (width, height)
+            self._layer_key = None
+        if self._layer_key != k:
+            assert self._transform is not None
+            self._net_intrinsics = self._transform.apply_to_intrinsics(k)
+            layer = intrinsics_layer(self._net_intrinsics)
+            self._layer = torch.from_numpy(layer)[None].to(self.device)
+            self._layer_key = k
+
+    def _encode(self, net_bgr: npt.NDArray[np.uint8], gray: npt.NDArray[np.uint8]) -> Any:
+        if self._is_dis:
+            return DISMatcher.encode_gray(gray)
+        tensor = torch.from_numpy(to_network_tensor_layout(net_bgr))[None].to(self.device)
+        return self.model.encode(tensor)
+
+    def process(self, bgr: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[MotionEstimate]:
+        """Feed one (H, W, 3) uint8 BGR frame (already rectified) taken at ``stamp_ns`` with intrinsics ``k``."""
+        if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
+            raise InputError(f"expected an (H, W, 3) uint8 BGR image, got {bgr.dtype} {bgr.shape}")
+        if self._prev is not None and stamp_ns <= self._prev.stamp_ns:
+            raise InputError(
+                f"stamp {stamp_ns} ns is not after the previous frame's {self._prev.stamp_ns} ns (repeated or backwards)"
+            )
+        self._prepare_geometry(k, bgr.shape[1], bgr.shape[0])
+        assert self._transform is not None and self._layer is not None and self._net_intrinsics is not None
+        start = time.perf_counter()
+        net_bgr = apply_transform(bgr, self._transform)
+        gray = np.ascontiguousarray(cv2.cvtColor(net_bgr, cv2.COLOR_BGR2GRAY))
+        with torch.inference_mode():
+            frame = _Frame(stamp_ns, self._encode(net_bgr, gray), texture_fraction(gray))
+            prev = self._prev
+            if prev is None or stamp_ns - prev.stamp_ns > self.config.max_gap_ns:
+                if prev is not None:
+                    LOG.info("gap of %.3f s exceeds max_gap: pairing restarts", (stamp_ns - prev.stamp_ns) * 1e-9)
+                self._prev = frame
+                return None
+            flow, pose = self.model.forward_features(prev.features, frame.features, self._layer)
+            pose_np = pose[0].double().cpu().numpy()
+            flow_px = flow[0].double().cpu().numpy() * self.flow_norm
+        elapsed_ms = (time.perf_counter() - start) * 1e3
+        if not (np.all(np.isfinite(pose_np)) and np.all(np.isfinite(flow_px))):
+            raise InputError("the network produced a non-finite motion or flow for this pair; frame skipped")
+        T_prev_curr, raw_norm = motion_from_network_output(pose_np, self.pose_std)
+        self._prev = frame
+        mags = np.hypot(flow_px[0], flow_px[1])
+        return MotionEstimate(
+            T_prev_curr=T_prev_curr,
+            translation_norm_raw=raw_norm,
+            flow_median_px=float(np.median(mags)),
+            texture_fraction=frame.texture_fraction,
+            epipolar_residual_px=epipolar_residual_px(flow_px, self._net_intrinsics, T_prev_curr),
+            inference_ms=elapsed_ms,
+        )
+
+
+@dataclass
+class TrajectoryIntegrator:
+    """Chains relative camera motions into ``T_odom_base`` (REP-105 odom frame, REP-103 body frame).
+
+    ``T_base_cam`` is the camera's optical frame in the body frame (default: camera looking along the
+    body x axis, no offset). The odom frame coincides with the body frame at the first frame.
+    """
+
+    T_base_cam: FloatArray = field(default_factory=lambda: make_transform(np.array([[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]]), np.zeros(3)))
+    T_odom_base: FloatArray = field(default_factory=lambda: np.eye(4))
+
+    def step(self, T_prev_curr_cam: FloatArray, scale_m: float) -> "tuple[FloatArray, FloatArray]":
+        """Apply one camera motion scaled to ``scale_m`` metres; returns (T_odom_base, T_prevbase_currbase)."""
+        if not math.isfinite(scale_m) or scale_m < 0:
+            raise InputError(f"step scale must be a finite, non-negative number of metres, got {scale_m}")
+        scaled = T_prev_curr_cam.copy()
+        scaled[:3, 3] *= scale_m
+        delta = self.T_base_cam @ scaled @ se3_inverse(self.T_base_cam)
+        self.T_odom_base = self.T_odom_base @ delta
+        return self.T_odom_base.copy(), delta
+
+    def reset(self) -> None:
+        self.T_odom_base = np.eye(4)

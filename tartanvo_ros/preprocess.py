@@ -1,0 +1,114 @@
+"""Image preparation for the network: resize/crop to 640x448 and the matching intrinsics layer.
+
+Rule of the published model: images smaller than 640x448 in either dimension are first upscaled
+(aspect ratio kept) so both dimensions fit; then the centre 640x448 window is cropped. The camera
+matrix goes through the same transform, so the intrinsics layer stays consistent with the pixels.
+
+Intrinsics layer (published convention, ``x``, ``y`` integer pixel indices of the 640x448 image):
+``Kx = (x - ox + 0.5) / fx``, ``Ky = (y - oy + 0.5) / fy``, built at full resolution and resized to
+1/4 (160x112) bilinearly; at 1/4 resolution that is exactly ``Kx(xq) = (4 xq + 2 - ox) / fx``.
+With this ``+0.5`` rule a resize by ``s`` maps ``(fx, ox) -> (s fx, s ox)`` and a crop at ``x0`` maps
+``ox -> ox - x0``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from .errors import InputError
+
+NET_WIDTH, NET_HEIGHT = 640, 448
+LAYER_DOWNSCALE = 4
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics in pixels of an image of ``width`` x ``height``."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        for name in ("fx", "fy", "cx", "cy"):
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                raise InputError(f"intrinsics {name} must be finite, got {value}")
+        if self.fx <= 0 or self.fy <= 0:
+            raise InputError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+        if self.width <= 0 or self.height <= 0:
+            raise InputError(f"image size must be positive, got {self.width}x{self.height}")
+
+
+@dataclass(frozen=True)
+class ImageTransform:
+    """Resize to ``resized_width`` x ``resized_height`` (scales ``scale_x``, ``scale_y``), then crop at (``x0``, ``y0``)."""
+
+    scale_x: float
+    scale_y: float
+    x0: int
+    y0: int
+    resized_width: int
+    resized_height: int
+
+    def apply_to_intrinsics(self, k: Intrinsics) -> Intrinsics:
+        return Intrinsics(
+            fx=k.fx * self.scale_x,
+            fy=k.fy * self.scale_y,
+            cx=k.cx * self.scale_x - self.x0,
+            cy=k.cy * self.scale_y - self.y0,
+            width=NET_WIDTH,
+            height=NET_HEIGHT,
+        )
+
+
+def network_transform(width: int, height: int) -> ImageTransform:
+    """The published resize-then-centre-crop rule for an input of ``width`` x ``height``."""
+    if width <= 0 or height <= 0:
+        raise InputError(f"image size must be positive, got {width}x{height}")
+    scale = 1.0
+    if width < NET_WIDTH or height < NET_HEIGHT:
+        scale = max(NET_WIDTH / width, NET_HEIGHT / height)
+    rw, rh = max(NET_WIDTH, int(round(width * scale))), max(NET_HEIGHT, int(round(height * scale)))
+    return ImageTransform(rw / width, rh / height, (rw - NET_WIDTH) // 2, (rh - NET_HEIGHT) // 2, rw, rh)
+
+
+def apply_transform(image: npt.NDArray[np.uint8], t: ImageTransform) -> npt.NDArray[np.uint8]:
+    """Resize (bilinear) and crop an (H, W[, C]) image to 640x448; the result is C-contiguous."""
+    if image.shape[1] != t.resized_width or image.shape[0] != t.resized_height:
+        image = cv2.resize(image, (t.resized_width, t.resized_height), interpolation=cv2.INTER_LINEAR)
+    return np.ascontiguousarray(image[t.y0 : t.y0 + NET_HEIGHT, t.x0 : t.x0 + NET_WIDTH])
+
+
+def intrinsics_layer(k: Intrinsics, downscale: int = LAYER_DOWNSCALE) -> npt.NDArray[np.float32]:
+    """(2, H/downscale, W/downscale) float32 layer ``[(x - ox + 0.5)/fx, (y - oy + 0.5)/fy]``, bilinear-downscaled."""
+    hq, wq = k.height // downscale, k.width // downscale
+    centre = (downscale - 1) / 2.0  # full-resolution index at the centre of each low-resolution cell
+    xs = (np.arange(wq, dtype=np.float64) * downscale + centre + 0.5 - k.cx) / k.fx
+    ys = (np.arange(hq, dtype=np.float64) * downscale + centre + 0.5 - k.cy) / k.fy
+    layer = np.empty((2, hq, wq), dtype=np.float32)
+    layer[0] = xs[None, :]
+    layer[1] = ys[:, None]
+    return layer
+
+
+def intrinsics_layer_full_resolution(k: Intrinsics) -> npt.NDArray[np.float32]:
+    """(2, H, W) layer at full resolution (reference for tests and for cropping with the image)."""
+    xs = (np.arange(k.width, dtype=np.float64) + 0.5 - k.cx) / k.fx
+    ys = (np.arange(k.height, dtype=np.float64) + 0.5 - k.cy) / k.fy
+    gx, gy = np.meshgrid(xs, ys)
+    return np.stack((gx, gy)).astype(np.float32)
+
+
+def to_network_tensor_layout(bgr: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
+    """(448, 640, 3) uint8 BGR -> (3, 448, 640) float32 in [0, 1] (the published input: BGR / 255)."""
+    if bgr.shape != (NET_HEIGHT, NET_WIDTH, 3) or bgr.dtype != np.uint8:
+        raise InputError(f"expected a ({NET_HEIGHT}, {NET_WIDTH}, 3) uint8 BGR image, got {bgr.dtype} {bgr.shape}")
+    return np.ascontiguousarray(bgr.transpose(2, 0, 1), dtype=np.float32) / np.float32(255.0)

@@ -1,0 +1,141 @@
+"""Golden equivalence with the authors' network code (vectors of ../shared/reference, outputs in test/data)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from golden import (
+    LAYOUT_FILE,
+    golden_corr_inputs,
+    golden_image,
+    golden_intrinsics_layer,
+    golden_outputs,
+    golden_posenet_input,
+)
+
+from tartanvo_ros.network import VONet, correlation, correlation_reference
+from tartanvo_ros.network.pwcnet import warp
+
+REL_TOL = 1e-3
+
+
+def rel_error(actual: np.ndarray, expected: np.ndarray) -> float:
+    return float(np.abs(actual - expected).max() / np.abs(expected).max())
+
+
+def test_state_dict_layout_matches_the_release_exactly():
+    expected = json.loads(LAYOUT_FILE.read_text())["tensors"]
+    state = VONet().state_dict()
+    assert len(state) == len(expected) == 248
+    assert [(k, list(v.shape), str(v.dtype).replace("torch.", "")) for k, v in state.items()] == [
+        (e["key"], e["shape"], e["dtype"]) for e in expected
+    ]
+
+
+def test_parameter_counts_match_the_release():
+    counts = json.loads(LAYOUT_FILE.read_text())["parameter_counts"]
+    model = VONet()
+    assert sum(p.numel() for p in model.flowNet.parameters()) == counts["flowNet"]
+    assert sum(p.numel() for p in model.flowPoseNet.parameters()) == counts["flowPoseNet"]
+
+
+@pytest.mark.parametrize("fn", [correlation, correlation_reference], ids=["vectorised", "reference"])
+def test_correlation_golden(fn):
+    first, second = golden_corr_inputs()
+    out = fn(torch.from_numpy(first), torch.from_numpy(second)).numpy()
+    assert out.shape == (1, 81, 6, 7)
+    assert rel_error(out, golden_outputs()["corr_out"]) < REL_TOL
+
+
+def test_correlation_channel_order_and_zero_padding():
+    """Channel (dy+4)*9 + (dx+4) is f1(y, x) . f2(y+dy, x+dx) / C, zero outside the image."""
+    f1 = torch.zeros(1, 2, 5, 6)
+    f2 = torch.zeros(1, 2, 5, 6)
+    f1[0, :, 2, 3] = torch.tensor([1.0, 2.0])
+    f2[0, :, 3, 1] = torch.tensor([3.0, 5.0])  # dy = +1, dx = -2 from (2, 3)
+    out = correlation(f1, f2)
+    channel = (1 + 4) * 9 + (-2 + 4)
+    assert out[0, channel, 2, 3].item() == pytest.approx((1 * 3 + 2 * 5) / 2)
+    assert torch.count_nonzero(out).item() == 1
+    edge = correlation(torch.ones(1, 1, 3, 3), torch.ones(1, 1, 3, 3))
+    assert edge[0, 0, 0, 0].item() == 0.0  # (dy, dx) = (-4, -4) leaves the image
+    assert edge[0, 40, 0, 0].item() == 1.0  # centre channel
+
+
+def test_vectorised_correlation_equals_reference_batched():
+    gen = torch.Generator().manual_seed(0)
+    f1 = torch.randn(3, 16, 14, 20, generator=gen)
+    f2 = torch.randn(3, 16, 14, 20, generator=gen)
+    torch.testing.assert_close(correlation(f1, f2), correlation_reference(f1, f2), rtol=1e-4, atol=1e-6)
+
+
+def test_posenet_golden(golden_model):
+    with torch.inference_mode():
+        out = golden_model.flowPoseNet(torch.from_numpy(golden_posenet_input())).numpy()
+    assert rel_error(out, golden_outputs()["posenet_out"]) < REL_TOL
+
+
+@pytest.fixture(scope="module")
+def golden_inputs():
+    return (
+        torch.from_numpy(golden_image(0, 0))[None],
+        torch.from_numpy(golden_image(3, 1))[None],
+        torch.from_numpy(golden_intrinsics_layer())[None],
+    )
+
+
+def test_full_network_golden(golden_model, golden_inputs):
+    with torch.inference_mode():
+        flow, pose = golden_model(*golden_inputs)
+    expected = golden_outputs()
+    assert flow.shape == (1, 2, 112, 160) and pose.shape == (1, 6)
+    assert rel_error(flow.numpy(), expected["flow"]) < REL_TOL
+    assert rel_error(pose.numpy(), expected["pose"]) < REL_TOL
+
+
+def test_streaming_features_and_plain_correlation_give_the_same_outputs(golden_model, golden_inputs):
+    """Optimised paths (cached pyramids, vectorised correlation) vs the plain port, within 1e-4 relative."""
+    im1, im2, layer = golden_inputs
+    with torch.inference_mode():
+        flow_fast, pose_fast = golden_model.forward_features(golden_model.encode(im1), golden_model.encode(im2), layer)
+        golden_model.flowNet.correlation_fn = correlation_reference
+        try:
+            flow_plain, pose_plain = golden_model(im1, im2, layer)
+        finally:
+            golden_model.flowNet.correlation_fn = correlation
+    assert rel_error(flow_fast.numpy(), flow_plain.numpy()) < 1e-4
+    assert rel_error(pose_fast.numpy(), pose_plain.numpy()) < 1e-4
+
+
+def test_batched_forward_equals_single(golden_model):
+    torch.manual_seed(0)
+    im = torch.rand(2, 3, 128, 192)
+    with torch.inference_mode():
+        both = golden_model.flowNet(im, im.flip(3))
+        single = golden_model.flowNet(im[1:], im[1:].flip(3))
+    torch.testing.assert_close(both[1:], single, rtol=1e-4, atol=1e-4)
+
+
+def test_warp_zero_flow_is_identity_and_outside_is_zero():
+    x = torch.arange(12.0).reshape(1, 1, 3, 4)
+    torch.testing.assert_close(warp(x, torch.zeros(1, 2, 3, 4)), x)
+    shifted = warp(x, torch.full((1, 2, 3, 4), 0.0).index_fill_(1, torch.tensor([0]), 1.0))
+    assert torch.all(shifted[0, 0, :, 3] == 0)  # sampling beyond the right edge is masked
+    torch.testing.assert_close(shifted[0, 0, :, :3], x[0, 0, :, 1:])
+
+
+def test_pwcnet_rejects_sizes_that_are_not_multiples_of_64():
+    with pytest.raises(ValueError, match="multiples of 64"):
+        VONet().flowNet.encode(torch.zeros(1, 3, 100, 128))
+
+
+def test_posenet_width_option_scales_channels():
+    from tartanvo_ros.network import VOFlowRes
+
+    half = VOFlowRes(width=0.5)
+    assert half.layer5[0].conv2.out_channels == 128
+    assert half(torch.zeros(2, 4, 112, 160)).shape == (2, 6)
+    with pytest.raises(ValueError, match="width"):
+        VOFlowRes(width=0.0)
