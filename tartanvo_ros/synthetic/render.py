@@ -1,0 +1,221 @@
+"""Vectorised (numpy) ray casting of box scenes, with per-pixel depth and photometric effects.
+
+``Renderer.render(T_world_cam)`` casts one ray per pixel centre (rays from the undistorted pixel
+grid of the camera, so distorted cameras are rendered exactly), intersects it analytically with
+the axis-aligned boxes (screen-space bounding rectangles cull most box/pixel pairs) and samples the
+hit face's texture with trilinear mip-mapping. Depth is the Z coordinate (metres) of the hit point
+in the optical frame of the camera. Poses are ``T_world_cam`` with ``cam`` the ROS optical frame.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from .camera import CameraSpec
+from .scene import Scene
+
+F32 = npt.NDArray[np.float32]
+FloatArray = npt.NDArray[np.float64]
+
+NEAR_M = 0.05
+"""Near plane (optical Z, metres): box parts closer than this are clipped away for culling."""
+
+_BOX_EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
+
+
+def _clip_box_near(corners_cam: FloatArray, near: float) -> FloatArray:
+    """Vertices of (box intersected with Z >= near): the corners in front plus edge/plane crossings."""
+    z = corners_cam[:, 2]
+    pts = [corners_cam[z >= near]]
+    for a, b in _BOX_EDGES:
+        za, zb = z[a], z[b]
+        if (za - near) * (zb - near) < 0:
+            s = (near - za) / (zb - za)
+            pts.append((corners_cam[a] + s * (corners_cam[b] - corners_cam[a]))[None])
+    return np.concatenate(pts, axis=0)
+
+
+@dataclass(frozen=True)
+class Photometric:
+    """Sensor model: gain (exposure), read/shot noise (fraction of full scale), vignetting, gamma.
+
+    ``vignetting`` is the relative darkening at the image corner (``1 - a r^2`` with r = 1 there).
+    """
+
+    gain: float = 1.0
+    read_noise: float = 0.006
+    shot_noise: float = 0.01
+    vignetting: float = 0.25
+    gamma: float = 1.0
+
+
+@dataclass
+class RenderResult:
+    """Radiance (H, W) float32 in [0, ~1.5], depth (H, W) float32 metres (optical Z), face id (H, W) int32."""
+
+    radiance: F32
+    depth: F32
+    face: npt.NDArray[np.int32]
+
+
+class Renderer:
+    """Ray caster for one scene and one camera (rays and vignetting precomputed)."""
+
+    def __init__(self, scene: Scene, camera: CameraSpec) -> None:
+        self.scene = scene
+        self.camera = camera
+        rays = camera.pixel_rays
+        self._rx = np.ascontiguousarray(rays[..., 0], dtype=np.float32)
+        self._ry = np.ascontiguousarray(rays[..., 1], dtype=np.float32)
+        self._ray_norm = np.sqrt(self._rx**2 + self._ry**2 + 1.0).astype(np.float32)
+        self._x_range = (float(self._rx.min()), float(self._rx.max()))
+        self._y_range = (float(self._ry.min()), float(self._ry.max()))
+        self._lo = np.array([b.lo for b in scene.boxes], np.float64)
+        self._hi = np.array([b.hi for b in scene.boxes], np.float64)
+        self._corners = np.array(
+            [[[(lo, hi)[i >> 2 & 1][0], (lo, hi)[i >> 1 & 1][1], (lo, hi)[i & 1][2]] for i in range(8)]
+             for lo, hi in zip(self._lo, self._hi)]
+        )  # (B, 8, 3)
+        v, u = np.mgrid[0 : camera.height, 0 : camera.width].astype(np.float32)
+        r2 = ((u - camera.cx) ** 2 + (v - camera.cy) ** 2) / (camera.cx**2 + camera.cy**2)
+        self._r2 = r2.astype(np.float32)
+        # pixel footprint (radians-ish) for mip level selection: 1 / focal, with the ray's obliquity
+        self._pix_angle = np.float32(1.0 / np.sqrt(camera.fx * camera.fy))
+
+    # ------------------------------------------------------------------ geometry
+    def _pixel_rect(self, corners_cam: FloatArray) -> tuple[int, int, int, int] | None:
+        """Pixel rectangle (r0, r1, c0, c1) that contains a box's image, None if it cannot be seen."""
+        cam = self.camera
+        z = corners_cam[:, 2]
+        if np.all(z < NEAR_M):
+            return None
+        if np.any(z < NEAR_M):
+            corners_cam = _clip_box_near(corners_cam, NEAR_M)
+            z = corners_cam[:, 2]
+        xn, yn = corners_cam[:, 0] / z, corners_cam[:, 1] / z
+        x0, x1 = max(xn.min(), self._x_range[0]), min(xn.max(), self._x_range[1])
+        y0, y1 = max(yn.min(), self._y_range[0]), min(yn.max(), self._y_range[1])
+        if x0 > x1 or y0 > y1:
+            return None
+        if cam.is_distorted:
+            s = np.linspace(0.0, 1.0, 17)
+            bx = np.concatenate([x0 + (x1 - x0) * s, np.full(17, x1), x1 - (x1 - x0) * s, np.full(17, x0)])
+            by = np.concatenate([np.full(17, y0), y0 + (y1 - y0) * s, np.full(17, y1), y1 - (y1 - y0) * s])
+            xd, yd = cam.distort(bx, by)
+            pu, pv = cam.fx * xd + cam.cx, cam.fy * yd + cam.cy
+        else:
+            pu = cam.fx * np.array([x0, x1]) + cam.cx
+            pv = cam.fy * np.array([y0, y1]) + cam.cy
+        c0, c1 = int(np.floor(pu.min())) - 2, int(np.ceil(pu.max())) + 3
+        r0, r1 = int(np.floor(pv.min())) - 2, int(np.ceil(pv.max())) + 3
+        c0, c1 = max(c0, 0), min(c1, cam.width)
+        r0, r1 = max(r0, 0), min(r1, cam.height)
+        if c0 >= c1 or r0 >= r1:
+            return None
+        return (r0, r1, c0, c1)
+
+    def cast(self, T_world_cam: npt.ArrayLike) -> tuple[F32, npt.NDArray[np.int32], list[F32]]:
+        """Ray parameter t (= optical Z depth, metres), global face id and world ray directions per pixel."""
+        T = np.asarray(T_world_cam, dtype=np.float64)
+        R, o = T[:3, :3], T[:3, 3]
+        rx, ry = self._rx, self._ry
+        d = [(R[i, 0] * rx + R[i, 1] * ry + R[i, 2]).astype(np.float32) for i in range(3)]
+        with np.errstate(divide="ignore"):
+            inv = [np.float32(1.0) / np.where(np.abs(di) < 1e-12, np.float32(1e-12), di) for di in d]
+        pos = [di > 0 for di in d]
+        # enclosing box: exit distance
+        lo, hi = self._lo[0], self._hi[0]
+        t_axis = [np.where(pos[k], np.float32(hi[k] - o[k]), np.float32(lo[k] - o[k])) * inv[k] for k in range(3)]
+        t = np.minimum(np.minimum(t_axis[0], t_axis[1]), t_axis[2])
+        face = np.where(
+            t == t_axis[0], pos[0].astype(np.int32),
+            np.where(t == t_axis[1], 2 + pos[1].astype(np.int32), 4 + pos[2].astype(np.int32)),
+        ).astype(np.int32)
+        corners_cam = (self._corners - o) @ R  # (B, 8, 3): R^T (p - o)
+        for b in range(1, len(self._lo)):
+            rect = self._pixel_rect(corners_cam[b])
+            if rect is None:
+                continue
+            r0, r1, c0, c1 = rect
+            sl = (slice(r0, r1), slice(c0, c1))
+            tn = None
+            tf = None
+            axis_of = None
+            for k in range(3):
+                ik = inv[k][sl]
+                a = np.float32(self._lo[b, k] - o[k]) * ik
+                c = np.float32(self._hi[b, k] - o[k]) * ik
+                t1 = np.minimum(a, c)
+                t2 = np.maximum(a, c)
+                if tn is None:
+                    tn, tf, axis_of = t1, t2, np.zeros(t1.shape, np.int32)
+                else:
+                    axis_of = np.where(t1 > tn, np.int32(k), axis_of)
+                    tn = np.maximum(tn, t1)
+                    tf = np.minimum(tf, t2)
+            assert tn is not None and tf is not None and axis_of is not None
+            t_sub = t[sl]
+            hit = (tn <= tf) & (tn > 0) & (tn < t_sub)
+            if not hit.any():
+                continue
+            # entering face: side 1 (upper bound) when the ray travels towards -axis
+            neg = np.where(axis_of == 0, ~pos[0][sl], np.where(axis_of == 1, ~pos[1][sl], ~pos[2][sl]))
+            f = (6 * b + 2 * axis_of + neg).astype(np.int32)
+            np.copyto(t_sub, tn, where=hit)
+            np.copyto(face[sl], f, where=hit)
+        return t, face, d
+
+    # ------------------------------------------------------------------ shading
+    def render(self, T_world_cam: npt.ArrayLike) -> RenderResult:
+        """Noise-free radiance (texture x face brightness), depth and face ids for one pose."""
+        T = np.asarray(T_world_cam, dtype=np.float64)
+        o = T[:3, 3]
+        t, face, d = self.cast(T)
+        ft = self.scene.face_table
+        axis = (face % 6) // 2
+        p = [np.float32(o[k]) + t * d[k] for k in range(3)]
+        u = np.where(axis == 0, p[1], p[0])
+        v = np.where(axis == 2, p[1], p[2])
+        inv_texel = ft["inv_texel"][face]
+        tu = u * inv_texel + ft["off_u"][face]
+        tv = v * inv_texel + ft["off_v"][face]
+        # mip level: footprint of a pixel on the surface in texels (distance / cos(incidence) / f)
+        dn = np.where(axis == 0, d[0], np.where(axis == 1, d[1], d[2]))
+        dist = t * self._ray_norm
+        cos_inc = np.maximum(np.abs(dn) / self._ray_norm, np.float32(0.25))
+        footprint = dist * self._pix_angle / cos_inc * inv_texel
+        lod = np.log2(np.maximum(footprint, np.float32(1e-6)))
+        tex = self.scene.atlas.sample(ft["texture"][face], tu, tv, lod)
+        radiance = tex * ft["brightness"][face]
+        return RenderResult(radiance=radiance.astype(np.float32), depth=t, face=face)
+
+    def render_radiance(self, T_world_cams: list[FloatArray]) -> RenderResult:
+        """Average radiance over several poses (motion blur); depth and faces of the middle pose."""
+        if not T_world_cams:
+            raise ValueError("render_radiance needs at least one pose")
+        mid = self.render(T_world_cams[len(T_world_cams) // 2])
+        if len(T_world_cams) == 1:
+            return mid
+        acc = np.zeros_like(mid.radiance)
+        for i, T in enumerate(T_world_cams):
+            acc += mid.radiance if i == len(T_world_cams) // 2 else self.render(T).radiance
+        return RenderResult(radiance=acc / np.float32(len(T_world_cams)), depth=mid.depth, face=mid.face)
+
+    def to_uint8(self, radiance: F32, photometric: Photometric, rng: np.random.Generator | None) -> npt.NDArray[np.uint8]:
+        """Apply gain, vignetting, gamma and noise (``rng`` None: no noise); return mono8."""
+        img = radiance * np.float32(photometric.gain)
+        if photometric.vignetting:
+            img = img * (np.float32(1.0) - np.float32(photometric.vignetting) * self._r2)
+        if photometric.gamma != 1.0:
+            img = np.power(np.clip(img, 0.0, None), np.float32(1.0 / photometric.gamma))
+        if rng is not None and (photometric.read_noise or photometric.shot_noise):
+            sigma = np.sqrt(np.float32(photometric.read_noise**2) + np.float32(photometric.shot_noise**2) * np.clip(img, 0, 1))
+            img = img + sigma * rng.standard_normal(img.shape, dtype=np.float32)
+        return np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8)
+
+    def colorize(self, gray: npt.NDArray[np.uint8], face: npt.NDArray[np.int32]) -> npt.NDArray[np.uint8]:
+        """BGR image (H, W, 3) from a mono8 rendering: the grey value times the face's tint."""
+        tint = self.scene.face_table["tint"][face]
+        return np.clip(gray[..., None].astype(np.float32) * tint, 0, 255).astype(np.uint8)
