@@ -21,8 +21,9 @@ import numpy.typing as npt
 import torch
 
 from .errors import InputError
-from .geometry import R_TARTAN_OPTICAL, change_basis, make_transform, matrix_from_rotvec, se3_inverse
+from .geometry import R_BASE_OPTICAL, R_TARTAN_OPTICAL, change_basis, make_transform, matrix_from_rotvec, se3_inverse
 from .network import DISMatcher, VONet
+from .refinement import correspondences_from_flow, essential_matrix_motion, refine_motion, sampson_distances
 from .preprocess import (
     NET_HEIGHT,
     NET_WIDTH,
@@ -65,11 +66,31 @@ class _Frame:
     texture_fraction: float
 
 
+MOTION_SOURCES = ("network", "refined", "essential")
+
+
 @dataclass
 class PipelineConfig:
+    """Options of a VO session."""
+
     device: str = "cpu"
     max_gap_ns: int = 1_000_000_000
     """Pairs further apart than this are not matched: pairing restarts at the newer frame."""
+    motion: str = "network"
+    """``network`` (the pose network), ``refined`` (network + robust epipolar Gauss-Newton on the same
+    flow, see ``refinement.refine_motion``) or ``essential`` (classical RANSAC baseline on the same flow)."""
+    refine_iterations: int = 5
+    correspondence_stride: int = 2
+    """Use every n-th quarter-resolution flow cell in each direction for the epipolar residual and refinement."""
+
+    def __post_init__(self) -> None:
+        if self.motion not in MOTION_SOURCES:
+            raise InputError(f"motion must be one of {MOTION_SOURCES}, got {self.motion!r}")
+        if self.max_gap_ns <= 0 or self.refine_iterations < 0 or self.correspondence_stride < 1:
+            raise InputError(
+                f"invalid pipeline options: max_gap_ns={self.max_gap_ns} (> 0), refine_iterations="
+                f"{self.refine_iterations} (>= 0), correspondence_stride={self.correspondence_stride} (>= 1)"
+            )
 
 
 def motion_from_network_output(pose_normalised: npt.ArrayLike, pose_std: "tuple[float, ...]") -> "tuple[FloatArray, float]":
@@ -92,33 +113,6 @@ def texture_fraction(gray: npt.NDArray[np.uint8]) -> float:
     gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
     mag = cv2.magnitude(gx, gy) / 8.0  # Sobel 3x3 gain is 8 per unit gradient
     return float(np.mean(mag > TEXTURE_GRADIENT_THRESHOLD))
-
-
-def epipolar_residual_px(flow_quarter_px: FloatArray, k: Intrinsics, T_prev_curr: FloatArray) -> float:
-    """Median Sampson distance (pixels) of the quarter-resolution flow under the motion ``T_prev_curr``.
-
-    ``flow_quarter_px``: (2, 112, 160) flow in pixels of the 640x448 image, sampled at the cell centres.
-    """
-    _, hq, wq = flow_quarter_px.shape
-    xs = np.arange(wq) * 4 + 1.5
-    ys = np.arange(hq) * 4 + 1.5
-    gx, gy = np.meshgrid(xs, ys)
-    u1 = np.stack((gx.ravel(), gy.ravel()), 1)
-    u2 = u1 + flow_quarter_px.reshape(2, -1).T
-    kinv = np.linalg.inv(np.array([[k.fx, 0, k.cx - 0.5], [0, k.fy, k.cy - 0.5], [0, 0, 1.0]]))
-    x1 = np.c_[u1, np.ones(len(u1))] @ kinv.T
-    x2 = np.c_[u2, np.ones(len(u2))] @ kinv.T
-    T_curr_prev = se3_inverse(T_prev_curr)
-    r, t = T_curr_prev[:3, :3], T_curr_prev[:3, 3]
-    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-    e = tx @ r  # x2^T E x1 = 0 for normalised coordinates
-    ex1 = x1 @ e.T
-    etx2 = x2 @ e
-    num = np.einsum("ij,ij->i", x2, ex1) ** 2
-    den = ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2
-    sampson = np.sqrt(num / np.maximum(den, 1e-18))
-    focal = 0.5 * (k.fx + k.fy)
-    return float(np.median(sampson) * focal)
 
 
 class VOSession:
@@ -195,10 +189,18 @@ class VOSession:
             flow, pose = self.model.forward_features(prev.features, frame.features, self._layer)
             pose_np = pose[0].double().cpu().numpy()
             flow_px = flow[0].double().cpu().numpy() * self.flow_norm
-        elapsed_ms = (time.perf_counter() - start) * 1e3
         if not (np.all(np.isfinite(pose_np)) and np.all(np.isfinite(flow_px))):
             raise InputError("the network produced a non-finite motion or flow for this pair; frame skipped")
         T_prev_curr, raw_norm = motion_from_network_output(pose_np, self.pose_std)
+        matches = correspondences_from_flow(flow_px, self._net_intrinsics, self.config.correspondence_stride)
+        if self.config.motion == "refined":
+            T_prev_curr, _ = refine_motion(matches, T_prev_curr, self.config.refine_iterations)
+        elif self.config.motion == "essential":
+            T_essential = essential_matrix_motion(matches, self._net_intrinsics)
+            if T_essential is None:
+                raise InputError("no essential matrix could be estimated from this pair's flow; frame skipped")
+            T_prev_curr = T_essential
+        residual = float(np.median(np.abs(sampson_distances(matches, T_prev_curr))))
         self._prev = frame
         mags = np.hypot(flow_px[0], flow_px[1])
         return MotionEstimate(
@@ -206,8 +208,8 @@ class VOSession:
             translation_norm_raw=raw_norm,
             flow_median_px=float(np.median(mags)),
             texture_fraction=frame.texture_fraction,
-            epipolar_residual_px=epipolar_residual_px(flow_px, self._net_intrinsics, T_prev_curr),
-            inference_ms=elapsed_ms,
+            epipolar_residual_px=residual,
+            inference_ms=(time.perf_counter() - start) * 1e3,
         )
 
 
@@ -219,7 +221,7 @@ class TrajectoryIntegrator:
     body x axis, no offset). The odom frame coincides with the body frame at the first frame.
     """
 
-    T_base_cam: FloatArray = field(default_factory=lambda: make_transform(np.array([[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]]), np.zeros(3)))
+    T_base_cam: FloatArray = field(default_factory=lambda: make_transform(R_BASE_OPTICAL, np.zeros(3)))
     T_odom_base: FloatArray = field(default_factory=lambda: np.eye(4))
 
     def step(self, T_prev_curr_cam: FloatArray, scale_m: float) -> "tuple[FloatArray, FloatArray]":

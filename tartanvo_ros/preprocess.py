@@ -4,11 +4,17 @@ Rule of the published model: images smaller than 640x448 in either dimension are
 (aspect ratio kept) so both dimensions fit; then the centre 640x448 window is cropped. The camera
 matrix goes through the same transform, so the intrinsics layer stays consistent with the pixels.
 
-Intrinsics layer (published convention, ``x``, ``y`` integer pixel indices of the 640x448 image):
-``Kx = (x - ox + 0.5) / fx``, ``Ky = (y - oy + 0.5) / fy``, built at full resolution and resized to
-1/4 (160x112) bilinearly; at 1/4 resolution that is exactly ``Kx(xq) = (4 xq + 2 - ox) / fx``.
-With this ``+0.5`` rule a resize by ``s`` maps ``(fx, ox) -> (s fx, s ox)`` and a crop at ``x0`` maps
-``ox -> ox - x0``.
+Pixel convention: ``Intrinsics`` are in the ROS/OpenCV convention of ``CameraInfo.K``: the centre of
+pixel column ``x`` (integer index) has coordinate ``x``, so the principal point of a 640-wide image
+centred exactly is ``cx = 319.5``.
+
+Intrinsics layer, the published rule: ``Kx = (x - ox + 0.5) / fx``, ``Ky = (y - oy + 0.5) / fy`` with
+``x``, ``y`` integer indices and ``ox`` the principal point in the *edge* convention (TartanAir's
+``ox = 320`` for 640 columns), i.e. ``ox = cx + 0.5``: in our convention ``Kx = (x - cx) / fx``, the
+normalised coordinate of each pixel centre. Built at full resolution and resized to 1/4 (160x112)
+bilinearly; at 1/4 resolution that is exactly ``Kx(xq) = (4 xq + 1.5 - cx) / fx``.
+A resize by ``s`` maps ``(fx, cx) -> (s fx, s (cx + 0.5) - 0.5)`` (OpenCV's pixel-centre rule) and a
+crop at ``x0`` maps ``cx -> cx - x0``.
 """
 from __future__ import annotations
 
@@ -27,7 +33,7 @@ LAYER_DOWNSCALE = 4
 
 @dataclass(frozen=True)
 class Intrinsics:
-    """Pinhole intrinsics in pixels of an image of ``width`` x ``height``."""
+    """Pinhole intrinsics in pixels of an image of ``width`` x ``height`` (ROS ``K`` convention: pixel centres at integers)."""
 
     fx: float
     fy: float
@@ -62,8 +68,8 @@ class ImageTransform:
         return Intrinsics(
             fx=k.fx * self.scale_x,
             fy=k.fy * self.scale_y,
-            cx=k.cx * self.scale_x - self.x0,
-            cy=k.cy * self.scale_y - self.y0,
+            cx=(k.cx + 0.5) * self.scale_x - 0.5 - self.x0,
+            cy=(k.cy + 0.5) * self.scale_y - 0.5 - self.y0,
             width=NET_WIDTH,
             height=NET_HEIGHT,
         )
@@ -88,11 +94,11 @@ def apply_transform(image: npt.NDArray[np.uint8], t: ImageTransform) -> npt.NDAr
 
 
 def intrinsics_layer(k: Intrinsics, downscale: int = LAYER_DOWNSCALE) -> npt.NDArray[np.float32]:
-    """(2, H/downscale, W/downscale) float32 layer ``[(x - ox + 0.5)/fx, (y - oy + 0.5)/fy]``, bilinear-downscaled."""
+    """(2, H/downscale, W/downscale) float32 layer ``[(x - cx)/fx, (y - cy)/fy]``, bilinear-downscaled."""
     hq, wq = k.height // downscale, k.width // downscale
     centre = (downscale - 1) / 2.0  # full-resolution index at the centre of each low-resolution cell
-    xs = (np.arange(wq, dtype=np.float64) * downscale + centre + 0.5 - k.cx) / k.fx
-    ys = (np.arange(hq, dtype=np.float64) * downscale + centre + 0.5 - k.cy) / k.fy
+    xs = (np.arange(wq, dtype=np.float64) * downscale + centre - k.cx) / k.fx
+    ys = (np.arange(hq, dtype=np.float64) * downscale + centre - k.cy) / k.fy
     layer = np.empty((2, hq, wq), dtype=np.float32)
     layer[0] = xs[None, :]
     layer[1] = ys[:, None]
@@ -101,8 +107,8 @@ def intrinsics_layer(k: Intrinsics, downscale: int = LAYER_DOWNSCALE) -> npt.NDA
 
 def intrinsics_layer_full_resolution(k: Intrinsics) -> npt.NDArray[np.float32]:
     """(2, H, W) layer at full resolution (reference for tests and for cropping with the image)."""
-    xs = (np.arange(k.width, dtype=np.float64) + 0.5 - k.cx) / k.fx
-    ys = (np.arange(k.height, dtype=np.float64) + 0.5 - k.cy) / k.fy
+    xs = (np.arange(k.width, dtype=np.float64) - k.cx) / k.fx
+    ys = (np.arange(k.height, dtype=np.float64) - k.cy) / k.fy
     gx, gy = np.meshgrid(xs, ys)
     return np.stack((gx, gy)).astype(np.float32)
 

@@ -28,11 +28,12 @@ POSE_STD = (0.13, 0.13, 0.13, 0.013, 0.013, 0.013)
 
 
 def test_intrinsics_layer_pixel_centre_rule_exact():
-    k = Intrinsics(fx=320.0, fy=320.0, cx=320.0, cy=224.0, width=640, height=448)
+    """Published rule (x - ox + 0.5)/fx with TartanAir's edge-convention ox = 320 is ROS cx = 319.5."""
+    k = Intrinsics(fx=320.0, fy=320.0, cx=319.5, cy=223.5, width=640, height=448)
     full = intrinsics_layer_full_resolution(k)
-    assert full[0, 0, 0] == pytest.approx((0 - 320 + 0.5) / 320)
-    assert full[0, 5, 321] == pytest.approx((321 - 320 + 0.5) / 320)
-    assert full[1, 447, 7] == pytest.approx((447 - 224 + 0.5) / 320)
+    assert full[0, 0, 0] == (0 - 320 + 0.5) / 320
+    assert full[0, 5, 321] == (321 - 320 + 0.5) / 320
+    assert full[1, 447, 7] == (447 - 224 + 0.5) / 320
     np.testing.assert_array_equal(intrinsics_layer(k), golden_intrinsics_layer())
 
 

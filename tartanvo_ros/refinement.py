@@ -1,0 +1,168 @@
+"""Geometric estimates of the relative motion from dense flow: robust refinement and a classical baseline.
+
+Both work on the flow the matching stage produced (quarter resolution, pixels of the 640x448 network
+image, sampled at cell centres) and the network image's pinhole intrinsics.
+
+- ``refine_motion``: a few iteratively re-weighted Gauss-Newton steps on the Sampson (first-order
+  epipolar) distance of the dense correspondences, started from the network's motion. Rotation is
+  updated on SO(3), the translation direction on the unit sphere (5 degrees of freedom); the sign of
+  the translation is kept from the start value (epipolar geometry cannot observe it).
+- ``essential_matrix_motion``: the classical baseline, ``cv2.findEssentialMat`` (RANSAC) on the same
+  correspondences, then the pose from E chosen by a cheirality vote over the four decompositions.
+  (``cv2.recoverPose`` is not used: its default ``distanceThresh`` drops points farther than 50
+  baselines, which at 20-30 Hz is nearly all of them, leaving the sign of t arbitrary.)
+
+All motions are ``T_prev_curr`` in the optical frame with a unit-length translation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Tuple
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from .geometry import hat, make_transform, matrix_from_rotvec, se3_inverse
+from .preprocess import Intrinsics
+
+FloatArray = npt.NDArray[np.float64]
+
+CAUCHY_SCALE_PX = 1.0
+"""Scale of the Cauchy robust weight on the Sampson distance, in pixels."""
+
+
+@dataclass(frozen=True)
+class Correspondences:
+    """Normalised image coordinates (N, 3) of matched points in the previous (x1) and current (x2) frame."""
+
+    x1: FloatArray
+    x2: FloatArray
+    focal_px: float
+
+
+def camera_matrix(k: Intrinsics) -> FloatArray:
+    """3x3 camera matrix ``K`` (OpenCV/ROS convention, as ``Intrinsics``)."""
+    return np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
+
+
+def correspondences_from_flow(flow_quarter_px: FloatArray, k: Intrinsics, stride: int = 1) -> Correspondences:
+    """Dense matches from (2, h, w) quarter-resolution flow; every ``stride``-th cell in each direction."""
+    _, hq, wq = flow_quarter_px.shape
+    scale = k.width / wq
+    ys, xs = np.mgrid[0:hq:stride, 0:wq:stride]
+    u1 = np.stack(((xs + 0.5) * scale - 0.5, (ys + 0.5) * scale - 0.5), -1).reshape(-1, 2)
+    u2 = u1 + flow_quarter_px[:, ys, xs].reshape(2, -1).T
+    kinv = np.linalg.inv(camera_matrix(k))
+    ones = np.ones((len(u1), 1))
+    x1 = np.hstack((u1, ones)) @ kinv.T
+    x2 = np.hstack((u2, ones)) @ kinv.T
+    keep = np.all(np.isfinite(x2), axis=1)
+    return Correspondences(x1[keep], x2[keep], 0.5 * (k.fx + k.fy))
+
+
+def sampson_distances(c: Correspondences, T_prev_curr: FloatArray) -> FloatArray:
+    """Sampson distance (pixels) of every correspondence under the motion ``T_prev_curr``."""
+    T_curr_prev = se3_inverse(T_prev_curr)
+    e = hat(T_curr_prev[:3, 3]) @ T_curr_prev[:3, :3]
+    ex1 = c.x1 @ e.T
+    etx2 = c.x2 @ e
+    num = np.einsum("ij,ij->i", c.x2, ex1)
+    den = ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2
+    return np.asarray(num / np.sqrt(np.maximum(den, 1e-18)) * c.focal_px, dtype=np.float64)
+
+
+def _tangent_basis(t: FloatArray) -> FloatArray:
+    """Two unit vectors orthogonal to unit ``t`` (3, 2)."""
+    helper = np.array([1.0, 0, 0]) if abs(t[0]) < 0.9 else np.array([0, 1.0, 0])
+    b1 = np.cross(t, helper)
+    b1 /= np.linalg.norm(b1)
+    return np.stack((b1, np.cross(t, b1)), 1)
+
+
+def _compose(rotation: FloatArray, t: FloatArray, delta: FloatArray, basis: FloatArray) -> FloatArray:
+    r_new = matrix_from_rotvec(delta[:3]) @ rotation
+    t_new = t + basis @ delta[3:]
+    return make_transform(r_new, t_new / np.linalg.norm(t_new))
+
+
+def refine_motion(
+    c: Correspondences, T_init: FloatArray, iterations: int = 5, step: float = 1e-6
+) -> Tuple[FloatArray, float]:
+    """Robust Gauss-Newton refinement of ``T_init`` on the Sampson distance; returns (T, median distance px).
+
+    Falls back to the start value when the translation is degenerate (zero) or no step reduces the cost.
+    """
+    t0 = T_init[:3, 3]
+    if np.linalg.norm(t0) < 1e-9 or len(c.x1) < 8:
+        return T_init.copy(), float(np.median(np.abs(sampson_distances(c, T_init)))) if len(c.x1) else float("nan")
+    current = make_transform(T_init[:3, :3], t0 / np.linalg.norm(t0))
+
+    def cost(res: FloatArray) -> float:
+        return float(np.sum(np.log1p((res / CAUCHY_SCALE_PX) ** 2)))
+
+    residual = sampson_distances(c, current)
+    for _ in range(iterations):
+        rotation, t = current[:3, :3], current[:3, 3]
+        basis = _tangent_basis(t)
+        jac = np.empty((len(residual), 5))
+        for j in range(5):
+            d = np.zeros(5)
+            d[j] = step
+            jac[:, j] = (sampson_distances(c, _compose(rotation, t, d, basis)) - residual) / step
+        weights = 1.0 / (1.0 + (residual / CAUCHY_SCALE_PX) ** 2)
+        jw = jac * weights[:, None]
+        hessian = jac.T @ jw + 1e-9 * np.eye(5)
+        delta = -np.linalg.solve(hessian, jw.T @ residual)
+        candidate = _compose(rotation, t, delta, basis)
+        cand_res = sampson_distances(c, candidate)
+        if not np.all(np.isfinite(cand_res)) or cost(cand_res) >= cost(residual):
+            break
+        current, residual = candidate, cand_res
+    return current, float(np.median(np.abs(residual)))
+
+
+def essential_matrix_motion(
+    c: Correspondences, k: Intrinsics, threshold_px: float = 1.0, seed: int = 0
+) -> Optional[FloatArray]:
+    """Classical baseline: RANSAC essential matrix + cheirality vote; ``None`` when no E is found."""
+    if len(c.x1) < 8:
+        return None
+    cv2.setRNGSeed(seed)
+    kmat = camera_matrix(k)
+    p1 = (c.x1 @ kmat.T)[:, :2]
+    p2 = (c.x2 @ kmat.T)[:, :2]
+    e, inliers = cv2.findEssentialMat(p1, p2, kmat, method=cv2.RANSAC, prob=0.999, threshold=threshold_px)
+    if e is None or e.shape != (3, 3):
+        return None
+    mask = inliers.ravel().astype(bool) if inliers is not None else np.ones(len(p1), bool)
+    r1, r2, t = cv2.decomposeEssentialMat(e)
+    best: Optional[FloatArray] = None
+    best_votes = -1
+    x1, x2 = c.x1[mask], c.x2[mask]
+    for rotation in (r1, r2):
+        for sign in (1.0, -1.0):
+            T_curr_prev = make_transform(rotation, sign * t.ravel())
+            votes = _cheirality_votes(x1, x2, T_curr_prev)
+            if votes > best_votes:
+                best, best_votes = T_curr_prev, votes
+    assert best is not None
+    return se3_inverse(best)
+
+
+def _cheirality_votes(x1: FloatArray, x2: FloatArray, T_curr_prev: FloatArray) -> int:
+    """Number of correspondences triangulated in front of both cameras (midpoint method)."""
+    r, t = T_curr_prev[:3, :3], T_curr_prev[:3, 3]
+    # Solve d1 * R x1 + t = d2 * x2 for depths (d1, d2) in least squares.
+    a = r @ x1.T  # (3, N)
+    b = x2.T
+    aa = np.einsum("ij,ij->j", a, a)
+    bb = np.einsum("ij,ij->j", b, b)
+    ab = np.einsum("ij,ij->j", a, b)
+    at = a.T @ t
+    bt = b.T @ t
+    det = aa * bb - ab**2
+    ok = np.abs(det) > 1e-12
+    d1 = np.where(ok, (ab * bt - bb * at) / np.where(ok, det, 1.0), 0.0)
+    d2 = np.where(ok, (aa * bt - ab * at) / np.where(ok, det, 1.0), 0.0)
+    return int(np.sum((d1 > 0) & (d2 > 0)))

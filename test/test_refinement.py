@@ -1,0 +1,103 @@
+"""Geometric refinement and the essential-matrix baseline on exact flow of a known motion."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tartanvo_ros.geometry import make_transform, matrix_from_rotvec, rotation_angle, se3_inverse
+from tartanvo_ros.preprocess import Intrinsics
+from tartanvo_ros.refinement import (
+    correspondences_from_flow,
+    essential_matrix_motion,
+    refine_motion,
+    sampson_distances,
+)
+
+K = Intrinsics(fx=320.0, fy=320.0, cx=319.5, cy=223.5, width=640, height=448)
+
+
+def exact_quarter_flow(T_prev_curr: np.ndarray, seed: int = 0) -> np.ndarray:
+    """(2, 112, 160) flow in pixels of the 640x448 image for a random-depth scene seen from two poses."""
+    rng = np.random.default_rng(seed)
+    ys, xs = np.mgrid[0:112, 0:160]
+    u = (xs + 0.5) * 4 - 0.5
+    v = (ys + 0.5) * 4 - 0.5
+    depth = rng.uniform(2.0, 10.0, size=u.shape)
+    X1 = np.stack(((u - K.cx) / K.fx * depth, (v - K.cy) / K.fy * depth, depth), -1).reshape(-1, 3)
+    T_curr_prev = se3_inverse(T_prev_curr)
+    X2 = X1 @ T_curr_prev[:3, :3].T + T_curr_prev[:3, 3]
+    u2 = K.fx * X2[:, 0] / X2[:, 2] + K.cx
+    v2 = K.fy * X2[:, 1] / X2[:, 2] + K.cy
+    return np.stack((u2.reshape(u.shape) - u, v2.reshape(v.shape) - v))
+
+
+def motion(rotvec_deg, direction) -> np.ndarray:
+    t = np.asarray(direction, float)
+    return make_transform(matrix_from_rotvec(np.radians(rotvec_deg)), t / np.linalg.norm(t))
+
+
+def direction_error_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))))
+
+
+TRUTH = motion([1.0, -2.0, 0.5], [0.3, -0.1, 1.0])
+
+
+def test_sampson_distance_is_zero_for_the_true_motion_and_not_for_another():
+    c = correspondences_from_flow(exact_quarter_flow(TRUTH), K)
+    assert np.max(np.abs(sampson_distances(c, TRUTH))) < 1e-6
+    assert np.median(np.abs(sampson_distances(c, motion([1.0, -1.0, 0.5], [0.3, -0.1, 1.0])))) > 0.5
+
+
+def test_essential_matrix_baseline_recovers_known_motion_with_sign():
+    c = correspondences_from_flow(exact_quarter_flow(TRUTH), K, stride=2)
+    T = essential_matrix_motion(c, K)
+    assert T is not None
+    assert rotation_angle(T[:3, :3].T @ TRUTH[:3, :3]) < np.radians(0.05)
+    assert direction_error_deg(T[:3, 3], TRUTH[:3, 3]) < 1.0  # sign included: the vote picks the right one
+
+
+def test_essential_matrix_baseline_backward_motion_sign():
+    truth = motion([0.0, 1.0, 0.0], [0.0, 0.0, -1.0])
+    T = essential_matrix_motion(correspondences_from_flow(exact_quarter_flow(truth), K, stride=2), K)
+    assert T is not None and direction_error_deg(T[:3, 3], truth[:3, 3]) < 1.0
+
+
+def test_refinement_converges_from_a_perturbed_start():
+    c = correspondences_from_flow(exact_quarter_flow(TRUTH), K, stride=2)
+    start = make_transform(matrix_from_rotvec(np.radians([0.8, 0.6, -0.5])) @ TRUTH[:3, :3], TRUTH[:3, 3] + [0.25, 0.1, 0])
+    start[:3, 3] /= np.linalg.norm(start[:3, 3])
+    assert direction_error_deg(start[:3, 3], TRUTH[:3, 3]) > 10
+    T, median_px = refine_motion(c, start, iterations=10)
+    assert rotation_angle(T[:3, :3].T @ TRUTH[:3, :3]) < np.radians(0.02)
+    assert direction_error_deg(T[:3, 3], TRUTH[:3, 3]) < 0.5
+    assert median_px < 0.01
+
+
+def test_refinement_is_robust_to_outliers_and_noise():
+    flow = exact_quarter_flow(TRUTH, seed=1)
+    rng = np.random.default_rng(2)
+    flow = flow + rng.normal(0, 0.3, flow.shape)
+    outliers = rng.random(flow.shape[1:]) < 0.2
+    flow[:, outliers] += rng.uniform(-30, 30, (2, int(outliers.sum())))
+    c = correspondences_from_flow(flow, K, stride=2)
+    start = make_transform(matrix_from_rotvec(np.radians([0.5, 0.3, 0.0])) @ TRUTH[:3, :3], TRUTH[:3, 3] + [0.1, 0, 0])
+    start[:3, 3] /= np.linalg.norm(start[:3, 3])
+    T, _ = refine_motion(c, start, iterations=10)
+    assert rotation_angle(T[:3, :3].T @ TRUTH[:3, :3]) < np.radians(0.1)
+    assert direction_error_deg(T[:3, 3], TRUTH[:3, 3]) < 3.0
+
+
+def test_refinement_keeps_a_zero_translation_start():
+    c = correspondences_from_flow(exact_quarter_flow(TRUTH), K, stride=4)
+    start = make_transform(np.eye(3), np.zeros(3))
+    T, _ = refine_motion(c, start)
+    np.testing.assert_array_equal(T, start)
+
+
+@pytest.mark.parametrize("stride", [1, 3])
+def test_correspondences_cell_centres(stride):
+    c = correspondences_from_flow(np.zeros((2, 112, 160)), K, stride=stride)
+    # Quarter cell (0, 0) is centred on full-resolution pixel 1.5, (159, 111) on 637.5, 445.5.
+    np.testing.assert_allclose(c.x1[0], [(1.5 - K.cx) / K.fx, (1.5 - K.cy) / K.fy, 1.0])
+    assert len(c.x1) == len(range(0, 112, stride)) * len(range(0, 160, stride))
