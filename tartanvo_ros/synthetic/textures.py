@@ -20,28 +20,36 @@ PAD = 2
 """Wrap-around border (texels) around each texture in the atlas."""
 
 
-def _band_noise(rng: np.random.Generator, size: int, wavelength: float) -> F32:
-    """Periodic noise with energy near ``wavelength`` texels (FFT-filtered white noise), unit std."""
-    white = rng.standard_normal((size, size))
-    f = np.fft.fftfreq(size)
-    fr = np.sqrt(f[:, None] ** 2 + f[None, :] ** 2)
-    f0 = 1.0 / wavelength
-    filt = np.exp(-0.5 * (np.log(np.maximum(fr, 1e-9) / f0) / 0.5) ** 2)
+def _band_filter(size: int, wavelength: float) -> npt.NDArray[np.float64]:
+    """Log-Gaussian band-pass (rfft2 layout) around ``wavelength`` texels, normalised to unit output std."""
+    fy = np.fft.fftfreq(size)[:, None]
+    fx = np.fft.rfftfreq(size)[None, :]
+    fr = np.sqrt(fx**2 + fy**2)
+    filt = np.exp(-0.5 * (np.log(np.maximum(fr, 1e-9) * wavelength) / 0.5) ** 2)
     filt[0, 0] = 0.0
-    out = np.real(np.fft.ifft2(np.fft.fft2(white) * filt))
+    return filt / np.sqrt(np.mean(filt**2))
+
+
+def _filtered_noise(rng: np.random.Generator, size: int, filt: npt.NDArray[np.float64]) -> F32:
+    """Periodic white noise shaped by ``filt`` (rfft2 layout), unit std."""
+    out = np.fft.irfft2(np.fft.rfft2(rng.standard_normal((size, size))) * filt, s=(size, size))
     return (out / (out.std() + 1e-12)).astype(np.float32)
+
+
+def _band_noise(rng: np.random.Generator, size: int, wavelength: float) -> F32:
+    """Periodic noise with energy near ``wavelength`` texels, unit std."""
+    return _filtered_noise(rng, size, _band_filter(size, wavelength))
 
 
 def _fractal(rng: np.random.Generator, size: int, finest: float = 3.0) -> F32:
     """Multi-scale (1/f-like) periodic noise from ``finest`` texels up to the texture size, unit std."""
-    out = np.zeros((size, size), np.float32)
-    wl = finest
-    amp = 0.35
+    filt = np.zeros((size, size // 2 + 1))
+    wl, amp = finest, 0.35
     while wl < size / 1.5:
-        out += amp * _band_noise(rng, size, wl)
+        filt += amp * _band_filter(size, wl)
         wl *= 2.0
         amp *= 1.35
-    return out / (out.std() + 1e-12)
+    return _filtered_noise(rng, size, filt)
 
 
 def _soft_step(x: F32, width: float) -> F32:
@@ -59,14 +67,16 @@ def _grid_lines(size: int, cells: int, width: float) -> F32:
 
 def _blobs(rng: np.random.Generator, size: int, count: int) -> F32:
     """Sum of periodic (wrap-around) soft discs of random radius and sign."""
-    yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
     out = np.zeros((size, size), np.float32)
     for _ in range(count):
         cx, cy = rng.uniform(0, size, 2)
         r = rng.uniform(0.03, 0.12) * size
-        dx = (xx - cx + size / 2) % size - size / 2
-        dy = (yy - cy + size / 2) % size - size / 2
-        out += rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.0) * _soft_step(r - np.sqrt(dx * dx + dy * dy), 2.0)
+        sign = rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 1.0)
+        half = int(np.ceil(r)) + 2
+        xs = np.arange(int(cx) - half, int(cx) + half + 1)
+        ys = np.arange(int(cy) - half, int(cy) + half + 1)
+        d = np.sqrt((xs[None, :] - cx) ** 2 + (ys[:, None] - cy) ** 2).astype(np.float32)
+        out[np.ix_(ys % size, xs % size)] += np.float32(sign) * _soft_step(np.float32(r) - d, 2.0)
     return out
 
 
