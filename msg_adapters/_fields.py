@@ -88,13 +88,21 @@ def nested_type(parent: MsgFactory, field: str, ros_type: str, namespace: Namesp
         except KeyError:
             raise MessageFieldError(f"namespace has no message type '{ros_type}' (needed for field '{field}')") from None
     cls = _unwrap(parent)
+    if not isinstance(cls, type):
+        raise _unresolved(cls, field, ros_type)
+    return _nested_type_of_class(cls, field, ros_type)
+
+
+@functools.lru_cache(maxsize=256)
+def _nested_type_of_class(cls: type, field: str, ros_type: str) -> MsgFactory:
+    """:func:`nested_type` without a namespace, cached per class (imports and annotation lookups are slow)."""
     if is_rclpy_type(cls):
         spec = getattr(cls, "get_fields_and_field_types")().get(field)
         if isinstance(spec, str) and spec.count("/") == 1:
             package, name = spec.split("/")
             return getattr(importlib.import_module(f"{package}.msg"), name)  # type: ignore[no-any-return]
     elif is_rosbags_type(cls):
-        fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        fields = {f.name: f for f in dataclasses.fields(cls)}
         if field in fields:
             annotation = fields[field].type
             if isinstance(annotation, type):
@@ -102,7 +110,12 @@ def nested_type(parent: MsgFactory, field: str, ros_type: str, namespace: Namesp
             resolved = getattr(sys.modules[cls.__module__], str(annotation), None)
             if isinstance(resolved, type):
                 return resolved
-    raise MessageFieldError(
+    raise _unresolved(cls, field, ros_type)
+
+
+def _unresolved(cls: object, field: str, ros_type: str) -> MessageFieldError:
+    """The error for a nested class that cannot be found without a namespace."""
+    return MessageFieldError(
         f"cannot find the class of field '{field}' ({ros_type}) of {getattr(cls, '__name__', cls)!r}; "
         "pass namespace= (e.g. a rosbags typestore's .types)"
     )

@@ -90,7 +90,6 @@ _COLOR_TO_GRAY = {
     "rgba8": cv2.COLOR_RGBA2GRAY,
     "bgra8": cv2.COLOR_BGRA2GRAY,
 }
-_GRAY8 = frozenset({"mono8", "8UC1"})
 _GRAY16 = frozenset({"mono16", "16UC1"})
 
 
@@ -109,7 +108,7 @@ def _data_as_uint8(data: object) -> UInt8Array:
     if isinstance(data, np.ndarray):
         if data.dtype != np.uint8 or data.ndim != 1:
             raise MessageFieldError(f"Image.data must be a 1-D uint8 array, got {data.dtype} with shape {data.shape}")
-        return data
+        return np.ascontiguousarray(data)
     if isinstance(data, (bytes, bytearray, memoryview, pyarray.array)):
         view = memoryview(data)
         if view.itemsize != 1 or not view.c_contiguous:
@@ -225,21 +224,24 @@ def numpy_to_image(
         array.dtype.byteorder == ">" or (array.dtype.byteorder == "=" and sys.byteorder == "big")
     )
     rows = np.ascontiguousarray(array).view(np.uint8).reshape(height, row_bytes)
-    if row_step == row_bytes:
-        flat = rows.reshape(-1).copy()
-    else:
+    if row_step != row_bytes:
         padded = np.zeros((height, row_step), dtype=np.uint8)
         padded[:, :row_bytes] = rows
-        flat = padded.reshape(-1)
-    return msg_type(
-        header=_header_for(msg_type, header, stamp_ns, frame_id, namespace),
-        height=height,
-        width=width,
-        encoding=encoding,
-        is_bigendian=int(bigendian),
-        step=row_step,
-        data=flat.tobytes() if wants_bytes(msg_type) else flat,
-    )
+        rows = padded
+    fields = {
+        "header": _header_for(msg_type, header, stamp_ns, frame_id, namespace),
+        "height": height,
+        "width": width,
+        "encoding": encoding,
+        "is_bigendian": int(bigendian),
+        "step": row_step,
+    }
+    if wants_bytes(msg_type):
+        msg = msg_type(**fields)
+        msg.data = rows.tobytes()  # rclpy's setter copies bytes fast (an ndarray goes element by element)
+        return msg
+    flat = rows.reshape(-1)
+    return msg_type(**fields, data=flat.copy() if np.shares_memory(flat, array) else flat)
 
 
 def image_to_bgr8(msg: object) -> UInt8Array:
@@ -285,10 +287,9 @@ def image_to_mono8(msg: object) -> UInt8Array:
 
 
 def _gray8(name: str, pixels: npt.NDArray[Any]) -> UInt8Array:
-    """One-channel 8-bit view, or the high byte of 16-bit gray."""
+    """The high byte of 16-bit gray (mono16/16UC1), else the 8-bit gray pixels themselves (mono8/8UC1)."""
     if name in _GRAY16:
         return (pixels >> 8).astype(np.uint8)
-    assert name in _GRAY8, name
     return pixels
 
 

@@ -92,9 +92,24 @@ def test_round_trip_every_encoding(image_type: Any, encoding: str, extra_step: i
     )
 
 
+class SpyImage(RclpyImage):  # type: ignore[misc]
+    """rclpy Image that records the type of every value assigned to ``data``."""
+
+    assigned: list[type] = []
+
+    def _set_data(self, value: Any) -> None:
+        SpyImage.assigned.append(type(value))
+        RclpyImage.data.fset(self, value)
+
+    data = property(RclpyImage.data.fget, _set_data)
+
+
 def test_rclpy_gets_bytes_and_rosbags_gets_uint8_array() -> None:
     pixels = random_pixels("rgb8", 2, 3)
-    assert isinstance(msg_adapters.numpy_to_image(pixels, "rgb8", RclpyImage).data, array.array)  # rclpy's storage
+    SpyImage.assigned.clear()
+    msg = msg_adapters.numpy_to_image(pixels, "rgb8", SpyImage)
+    assert SpyImage.assigned[-1] is bytes  # bytes, not an ndarray (200x slower in rclpy's setter)
+    np.testing.assert_array_equal(msg_adapters.image_to_numpy(msg), pixels)
     rosbags_msg = msg_adapters.numpy_to_image(pixels, "rgb8", ROSBAGS_IMAGE)
     assert isinstance(rosbags_msg.data, np.ndarray) and rosbags_msg.data.dtype == np.uint8
     assert not np.shares_memory(rosbags_msg.data, pixels)
