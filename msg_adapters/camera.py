@@ -73,6 +73,9 @@ def _check_finite(name: str, values: FloatArray) -> None:
 class CameraModel:
     """Camera of the images on a topic, with binning and ROI applied to ``K`` and ``P`` as image_geometry does.
 
+    (image_geometry's C++ PinholeCameraModel: principal point minus the ROI offset, then rows 0/1 divided by the
+    binning, Tx/Ty included; the skew term is divided too, which image_geometry omits; calibrations have zero skew.)
+
     ``width``/``height``: size of the (binned, ROI-cropped) images in pixels. ``K`` (3x3), ``P`` (3x4): raw and
     rectified projection for those images. ``R`` (3x3): rectification rotation. ``roi``: ``(x_offset, y_offset,
     width, height)`` in full-resolution pixels. ``full_width``/``full_height``: CameraInfo's (unbinned) size.

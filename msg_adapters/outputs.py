@@ -79,6 +79,13 @@ def _quaternion(cls: MsgFactory, t: FloatArray) -> Any:
     return cls(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
 
 
+def _frame_id(name: str, value: object) -> str:
+    """A frame id, which must be a str."""
+    if not isinstance(value, str):
+        raise TransformError(f"{name} must be a str, got {type(value).__name__} {value!r}")
+    return value
+
+
 def _header(msg_type: MsgFactory, stamp_ns: int, frame_id: str, namespace: Namespace | None) -> Any:
     """Header of ``msg_type`` with ``stamp_ns`` and ``frame_id``."""
     header_type = nested_type(msg_type, "header", "std_msgs/msg/Header", namespace)
@@ -122,7 +129,7 @@ def transform_stamped_msg(
     quat = nested_type(transform_type, "rotation", "geometry_msgs/msg/Quaternion", namespace)
     return msg_type(
         header=_header(msg_type, stamp_ns, frame_id, namespace),
-        child_frame_id=str(child_frame_id),
+        child_frame_id=_frame_id("child_frame_id", child_frame_id),
         transform=transform_type(translation=_xyz(vector, t[:3, 3]), rotation=_quaternion(quat, t)),
     )
 
@@ -157,7 +164,7 @@ def odometry_msg(
     vector = nested_type(twist_type, "linear", "geometry_msgs/msg/Vector3", namespace)
     return msg_type(
         header=_header(msg_type, stamp_ns, frame_id, namespace),
-        child_frame_id=str(child_frame_id),
+        child_frame_id=_frame_id("child_frame_id", child_frame_id),
         pose=pwc_type(pose=_pose(pose_type, t, namespace), covariance=pose_cov),
         twist=twc_type(twist=twist_type(linear=_xyz(vector, v), angular=_xyz(vector, w)), covariance=twist_cov),
     )

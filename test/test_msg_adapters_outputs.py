@@ -209,3 +209,26 @@ def test_random_poses_give_unit_quaternions_that_reproduce_the_rotation(rotvec: 
         q = quat(msg.transform.rotation)
         assert abs(np.linalg.norm(q) - 1.0) < 1e-12 and q[3] >= 0.0
         np.testing.assert_allclose(matrix_from_quat_xyzw(q), t[:3, :3], atol=1e-9)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    pose=st.one_of(
+        st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=0, max_size=20),
+        st.lists(st.floats(-2, 2), min_size=16, max_size=16),
+        st.text(max_size=3),
+        st.none(),
+    ),
+    child=st.one_of(st.text(max_size=4), st.integers(), st.none()),
+    stamp=st.one_of(st.integers(-5, 2**64), st.floats(), st.none()),
+)
+def test_malformed_inputs_only_raise_msg_adapter_error(pose: Any, child: Any, stamp: Any) -> None:
+    if isinstance(pose, list) and len(pose) == 16:
+        pose = np.reshape(pose, (4, 4))
+    for classes in CLASSES.values():
+        try:
+            msg = msg_adapters.transform_stamped_msg(classes["tf"], pose, stamp, "odom", child)
+        except msg_adapters.errors.MsgAdapterError:
+            continue
+        q = quat(msg.transform.rotation)
+        assert abs(np.linalg.norm(q) - 1.0) < 1e-12

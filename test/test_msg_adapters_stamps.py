@@ -1,6 +1,7 @@
 """msg_adapters.stamps: stamp_ns <-> builtin_interfaces/Time and headers, for rclpy and rosbags classes."""
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -100,3 +101,16 @@ def test_any_integer_round_trips_or_raises_time_range_error(stamp_ns: int) -> No
             assert not 0 <= stamp_ns <= msg_adapters.MAX_STAMP_NS
         else:
             assert msg_adapters.time_to_ns(t) == stamp_ns
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    sec=st.one_of(st.integers(-(2**40), 2**40), st.floats(), st.none(), st.text(max_size=2), st.booleans()),
+    nanosec=st.one_of(st.integers(-5, 2**33), st.floats(), st.none()),
+)
+def test_malformed_times_only_raise_msg_adapter_error(sec: Any, nanosec: Any) -> None:
+    try:
+        stamp_ns = msg_adapters.time_to_ns(SimpleNamespace(sec=sec, nanosec=nanosec))
+    except MsgAdapterError:
+        return
+    assert stamp_ns == sec * 1_000_000_000 + nanosec and 0 <= stamp_ns <= msg_adapters.MAX_STAMP_NS
