@@ -66,11 +66,12 @@ def test_perfect_estimate_gives_zero_errors() -> None:
         if rigid:
             zero_keys.append("ate_se3_rmse_m")
         for key in zero_keys:
-            assert m[key] is not None and abs(m[key]) < 1e-6, key
+            value = m[key]
+            assert value is not None and abs(value) < 1e-6, key
         assert m["frames_associated"] == m["frames_total"] == m["frames_tracked"] == 400
         assert m["tracking_rate"] == 1.0 and m["coverage"] == 1.0
     assert m["sim3_scale"] == pytest.approx(1 / 0.37, rel=1e-9)
-    assert m["ate_se3_rmse_m"] > 0.1  # a wrong scale is an error under SE(3)
+    assert (m["ate_se3_rmse_m"] or 0.0) > 0.1  # a wrong scale is an error under SE(3)
 
 
 def test_umeyama_recovers_similarity_and_rejects_degenerate() -> None:
@@ -93,12 +94,19 @@ def straight_line(count: int, step_m: float, yaw_rate_rad: float = 0.0) -> np.nd
                      for i in range(count)])
 
 
+def kitti(est: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
+    """KITTI (t_rel %, r_rel deg/100 m), failing the test if the path has no segment."""
+    result = kitti_relative_errors(est, ref)
+    assert result is not None
+    return result
+
+
 def test_kitti_translation_drift_one_segment() -> None:
     # 102 poses 1 m apart: reference distances 0..101 m. The devkit's last frame for L = 100 from frame 0 is
     # the first with distance strictly > 100 m, frame 101. Only first frame 0 has one (step 10). The estimate
     # steps 1.01 m: its delta is 102.01 m against 101 m, error 1.01 m over L = 100 m -> t_rel = 1.01 %.
     ref, est = straight_line(102, 1.0), straight_line(102, 1.01)
-    t_rel, r_rel = kitti_relative_errors(est, ref)
+    t_rel, r_rel = kitti(est, ref)
     assert t_rel == pytest.approx(1.01, abs=1e-9)
     assert r_rel == pytest.approx(0.0, abs=1e-9)
     assert kitti_relative_errors(est[:101], ref[:101]) is None  # 100 m exactly is not > 100 m
@@ -114,7 +122,7 @@ def test_kitti_translation_drift_pooled_over_all_segments() -> None:
     assert seg.length_m.tolist().count(100.0) == 21 and seg.length_m.tolist().count(200.0) == 11
     assert seg.length_m.tolist().count(300.0) == 1 and seg.length_m.size == 33
     expected_pct = (21 * 0.0101 + 11 * 0.01005 + 3.01 / 300) / 33 * 100
-    t_rel, _ = kitti_relative_errors(straight_line(302, 1.01), straight_line(302, 1.0))
+    t_rel, _ = kitti(straight_line(302, 1.01), straight_line(302, 1.0))
     assert t_rel == pytest.approx(expected_pct, abs=1e-9)
     assert t_rel == pytest.approx(1.0081313, abs=1e-6)
 
@@ -123,7 +131,7 @@ def test_kitti_rotation_drift() -> None:
     # Same positions, the estimate yaws 1e-4 rad per frame. The one segment (frames 0 -> 101, L = 100 m)
     # has a rotation error of 101e-4 rad: r_rel = 101e-4 / 100 rad/m * 180/pi * 100 = 0.5787 deg/100 m.
     ref, est = straight_line(102, 1.0), straight_line(102, 1.0, yaw_rate_rad=1e-4)
-    _, r_rel = kitti_relative_errors(est, ref)
+    _, r_rel = kitti(est, ref)
     assert r_rel == pytest.approx(101e-4 / 100 * 180 / np.pi * 100, abs=1e-9)
 
 
@@ -163,3 +171,17 @@ def test_evaluate_rejects_too_few_poses() -> None:
         evaluate_metrics(ref.subset([0, 1]), ref)
     with pytest.raises(ValueError, match="no estimate stamp within 0.01 s"):
         associate(Trajectory(ref.stamps_ns + 10**11, ref.poses), ref)
+
+
+def test_evaluate_with_interpolated_reference() -> None:
+    # The estimate is the reference itself, sampled half-way between reference stamps: nearest-neighbour
+    # association compares poses half a step apart, interpolation compares the same instant (errors ~0).
+    rng = np.random.default_rng(9)
+    ref = random_walk(rng, 201, period_ns=5_000_000)
+    mid, kept = interpolate_reference(ref, ref.stamps_ns[:-1:10] + 2_500_000)
+    assert kept.size == 20
+    m = evaluate_metrics(mid, ref, interpolate=True)
+    assert m["frames_associated"] == 20 and m["association_interpolated"] is True
+    assert (m["ate_sim3_rmse_m"] or 1.0) < 1e-9
+    nearest = evaluate_metrics(mid, ref)
+    assert (nearest["ate_sim3_rmse_m"] or 0.0) > 1e-4

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 from evaluation_helpers import noisy, random_walk, similarity
 
-from tartanvo_ros.evaluation.evaluate import evaluate_metrics
+from tartanvo_ros.evaluation.evaluate import Metrics, evaluate_metrics
 from tartanvo_ros.evaluation.report import comparison_markdown, failure_reason, summary_markdown
 from tartanvo_ros.evaluation.trajectory import Trajectory
 
@@ -16,10 +16,10 @@ def table_rows(markdown: str, heading: str) -> list[list[str]]:
     return [[c.strip() for c in row.strip("|").split("|")] for i, row in enumerate(rows) if i != 1]
 
 
-def make_results() -> dict[str, dict]:
+def make_results() -> dict[str, dict[str, Metrics]]:
     """Two recordings x three systems; 'short' covers only the first 10% of recording 'b'."""
     rng = np.random.default_rng(11)
-    results: dict[str, dict] = {}
+    results: dict[str, dict[str, Metrics]] = {}
     for rec, count in (("a", 300), ("b", 600)):
         ref = random_walk(rng, count)
         results[rec] = {}

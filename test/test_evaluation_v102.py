@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from evaluation_helpers import assert_matches_evo, evo_scores
 
-from tartanvo_ros.evaluation.evaluate import evaluate_metrics
+from tartanvo_ros.evaluation.evaluate import Metrics, evaluate_metrics
 from tartanvo_ros.evaluation.io import read_tum
 
 DATA = Path(__file__).resolve().parent / "data" / "euroc_v102"
@@ -23,11 +23,11 @@ EST = DATA / "v102_tartanvo_published.tum"
 
 
 @pytest.fixture(scope="module")
-def metrics() -> dict:
+def metrics() -> Metrics:
     return evaluate_metrics(read_tum(EST), read_tum(GT))
 
 
-def test_v102_reproduces_published_ate(metrics: dict) -> None:
+def test_v102_reproduces_published_ate(metrics: Metrics) -> None:
     assert metrics["ate_sim3_rmse_m"] == pytest.approx(0.366, abs=0.001)
     assert metrics["sim3_scale"] == pytest.approx(0.957, abs=0.001)
     assert metrics["frames_associated"] == 1671
@@ -37,5 +37,5 @@ def test_v102_reproduces_published_ate(metrics: dict) -> None:
     assert metrics["t_rel_pct"] is None  # the ~76 m path has no 100 m KITTI segment
 
 
-def test_v102_matches_evo(metrics: dict) -> None:
+def test_v102_matches_evo(metrics: Metrics) -> None:
     assert_matches_evo(metrics, evo_scores(GT, EST))

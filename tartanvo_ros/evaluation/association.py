@@ -37,7 +37,8 @@ class Association:
     """Matched pairs: ``estimate_poses[k]`` (``T_w_b`` of the estimate) is compared with ``reference_poses[k]``.
 
     ``stamps_ns[k]`` is the estimate's stamp of pair k; it repeats only if the estimate is the denser
-    trajectory and one of its poses is the nearest to two reference stamps (as in evo).
+    trajectory and one of its poses is the nearest to two reference stamps (as in evo). Interpolated
+    reference poses have no index: ``reference_indices`` is -1 for them.
     """
 
     stamps_ns: IntArray

@@ -6,7 +6,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from tartanvo_ros.evaluation.association import DEFAULT_MAX_DIFF_NS, associate
+from tartanvo_ros.evaluation.association import (
+    DEFAULT_MAX_DIFF_NS,
+    DEFAULT_MAX_GAP_NS,
+    Association,
+    associate,
+    interpolate_reference,
+)
 from tartanvo_ros.evaluation.metrics import (
     KITTI_LENGTHS_M,
     KITTI_STEP_FRAMES,
@@ -64,24 +70,35 @@ def _rpe_metrics(prefix: str, est: FloatArray, ref: FloatArray, pairs: IntArray)
     return {**dict(zip(keys, values)), f"{prefix}_pairs": int(pairs.shape[0])}
 
 
+def _interpolated(estimate: Trajectory, reference: Trajectory, max_gap_ns: int) -> Association:
+    """Pairs of every estimate pose inside the reference span with the reference interpolated at its stamp."""
+    resampled, kept = interpolate_reference(reference, estimate.stamps_ns, max_gap_ns)
+    no_index = np.full(kept.shape, -1, dtype=np.int64)
+    return Association(resampled.stamps_ns, estimate.poses[kept], resampled.poses, kept, no_index)
+
+
 def evaluate(
     estimate: Trajectory,
     reference: Trajectory,
     *,
     max_diff_ns: int = DEFAULT_MAX_DIFF_NS,
+    interpolate: bool = False,
+    max_gap_ns: int = DEFAULT_MAX_GAP_NS,
     frames_total: int | None = None,
     rpe_delta_m: float = 1.0,
     kitti_lengths_m: tuple[float, ...] = KITTI_LENGTHS_M,
     kitti_step_frames: int = KITTI_STEP_FRAMES,
 ) -> Evaluation:
-    """Associate (nearest stamp within ``max_diff_ns``), align and score ``estimate`` against ``reference``.
+    """Associate, align and score ``estimate`` against ``reference``.
 
+    Association: nearest reference stamp within ``max_diff_ns`` (evo-compatible), or with ``interpolate``
+    the reference interpolated at each estimate stamp (no extrapolation, gaps up to ``max_gap_ns``).
     ``frames_total`` is the number of input frames of the run (default: the estimate's pose count); the
     estimate holds only the finite (tracked) poses. RPE and KITTI errors are computed on the Sim(3)-aligned
     estimate (a rigid alignment does not change them; the scale does). Raises ``ValueError`` if fewer than
     ``MIN_POSES`` poses associate. Metric keys: see README_section.md.
     """
-    pairs = associate(estimate, reference, max_diff_ns)
+    pairs = _interpolated(estimate, reference, max_gap_ns) if interpolate else associate(estimate, reference, max_diff_ns)
     if len(pairs) < MIN_POSES:
         raise ValueError(f"too few poses: {len(pairs)} associated, at least {MIN_POSES} needed")
     total = len(estimate) if frames_total is None else frames_total
@@ -98,8 +115,9 @@ def evaluate(
         "frames_tracked": len(estimate),
         "frames_associated": len(pairs),
         "tracking_rate": tracking_rate(len(estimate), int(total)),
-        "coverage": est_span / ref_span if ref_span > 0 else 1.0,
-        "association_max_diff_s": max_diff_ns * 1e-9,
+        "coverage": min(1.0, est_span / ref_span) if ref_span > 0 else 1.0,
+        "association_interpolated": interpolate,
+        "association_max_diff_s": (max_gap_ns if interpolate else max_diff_ns) * 1e-9,
         "path_length_m": path_length(ref_p),
         "duration_s": est_span * 1e-9,
         "sim3_scale": sim3.scale,
@@ -123,10 +141,16 @@ def evaluate_metrics(
     reference: Trajectory,
     *,
     max_diff_ns: int = DEFAULT_MAX_DIFF_NS,
+    interpolate: bool = False,
     frames_total: int | None = None,
     rpe_delta_m: float = 1.0,
 ) -> Metrics:
     """The JSON-safe metrics dict of :func:`evaluate`."""
     return evaluate(
-        estimate, reference, max_diff_ns=max_diff_ns, frames_total=frames_total, rpe_delta_m=rpe_delta_m
+        estimate,
+        reference,
+        max_diff_ns=max_diff_ns,
+        interpolate=interpolate,
+        frames_total=frames_total,
+        rpe_delta_m=rpe_delta_m,
     ).metrics

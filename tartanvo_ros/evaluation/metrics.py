@@ -120,14 +120,16 @@ def ate_errors(est_positions: npt.ArrayLike, ref_positions: npt.ArrayLike) -> Fl
 
 def trajectory_distances(positions: npt.ArrayLike) -> FloatArray:
     """Cumulative path length (m) at each pose, starting at 0 (devkit ``trajectoryDistances``)."""
-    p = np.asarray(positions, dtype=np.float64)
+    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    if p.shape[0] == 0:
+        raise ValueError("no positions: a path needs at least one pose")
     steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
     return np.concatenate([[0.0], np.cumsum(steps)])
 
 
 def path_length(positions: npt.ArrayLike) -> float:
-    """Total path length (m) of a polyline of positions (N, 3)."""
-    return float(trajectory_distances(positions)[-1]) if len(positions) else 0.0
+    """Total path length (m) of a polyline of positions (N, 3); 0 for fewer than two positions."""
+    return float(trajectory_distances(positions)[-1])
 
 
 def pairs_by_frames(count: int, delta: int = 1) -> IntArray:

@@ -18,7 +18,6 @@ from tartanvo_ros.evaluation.evaluate import Evaluation
 from tartanvo_ros.evaluation.io import PathLike, atomic_write_bytes
 
 DPI = 100
-GT_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.2, "label": "ground truth"}
 
 
 def _save_png(fig: Figure, path: PathLike) -> None:
@@ -33,7 +32,7 @@ def _view(ax: Axes, axes_xy: tuple[int, int], reference: np.ndarray, estimates: 
     """One projection (axis indices ``axes_xy`` of x, y, z) of ground truth and estimates, equal scale."""
     names = "xyz"
     i, j = axes_xy
-    ax.plot(reference[:, i], reference[:, j], **GT_STYLE)
+    ax.plot(reference[:, i], reference[:, j], color="black", linestyle="--", linewidth=1.2, label="ground truth")
     for name, p in estimates.items():
         ax.plot(p[:, i], p[:, j], linewidth=1.0, label=name)
     ax.set_xlabel(f"{names[i]} (m)")
