@@ -1,0 +1,441 @@
+"""``tartanvo_node``: monocular TartanVO odometry from ``image`` + ``camera_info`` to ``/tartanvo/odom``.
+
+A thin ROS 2 shell over :class:`tartanvo_ros.pipeline.VOSession`. The image callback only stores the newest
+message in a depth-1 slot (older pending frames are dropped and counted as ``stale``); a worker thread runs
+inference on it, so the executor is never blocked by the network. Outputs follow REP-103/REP-105:
+``nav_msgs/Odometry`` in ``odom_frame`` with ``child_frame_id = base_frame``, the twist in the child frame,
+covariances from :mod:`tartanvo_ros.node_covariance`. Parameters: :mod:`tartanvo_ros.node_params`.
+"""
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections import deque
+from typing import Any, Deque, Dict, List, Optional
+
+import numpy as np
+import rclpy
+import rclpy.duration
+import rclpy.logging
+import rclpy.time
+import torch
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
+from nav_msgs.msg import Odometry, Path
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Float32, Header
+from std_srvs.srv import Trigger
+
+from msg_adapters import header_stamp_ns, image_to_bgr8, odometry_msg, pose_stamped_msg, transform_stamped_msg
+from msg_adapters.errors import CameraInfoError, ImageLayoutError, MessageFieldError, TimeRangeError, UnsupportedEncodingError
+
+from .checkpoint import default_checkpoint_path, load_checkpoint
+from .errors import InputError, TartanVOError
+from .geometry import make_transform, matrix_from_quat_xyzw, rotvec_from_matrix
+from .node_camera import CameraState, FrameRejected
+from .node_covariance import CovarianceParams, inflation, propagate_pose_covariance, step_covariance, twist_covariance
+from .node_diagnostics import ERROR, OK, WARN, NodeStats, key_values
+from .node_params import PARAMS, ConfigError, NodeConfig, ParamSpec, config_from_values
+from .node_queue import LatestSlot
+from .node_scale import ScaleSource, ScaleUnavailable
+from .pipeline import MotionEstimate, PipelineConfig, VOSession, TrajectoryIntegrator
+
+try:  # optional: not part of the ROS 2 wheels; present on a full ROS install
+    import tf2_ros
+except ImportError:
+    tf2_ros = None
+
+NODE_NAME = "tartanvo_node"
+LOG_PERIOD_S = 5.0
+TF_LOOKUP_TIMEOUT_S = 2.0
+LATCHED_WATCH_PERIOD_S = 0.5
+LATCHED_CAMERA_INFO_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+"""Second camera_info subscription, made when a latched publisher is discovered: gets a CameraInfo sent once."""
+OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+_LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
+
+
+class StartupError(TartanVOError):
+    """The node cannot start (bad parameters, missing model, unavailable device); the message says why."""
+
+
+def input_qos(reliability: str, depth: int) -> QoSProfile:
+    """QoS of image/camera_info/scale inputs: volatile, ``best_effort`` (matches every publisher) or ``reliable``."""
+    policy = ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=policy, durability=DurabilityPolicy.VOLATILE)
+
+
+def descriptor_for(spec: ParamSpec) -> ParameterDescriptor:
+    """ROS parameter descriptor (description, range, read_only) of a spec."""
+    text = spec.description + (f" (one of {list(spec.choices)})" if spec.choices else "")
+    desc = ParameterDescriptor(description=text, read_only=spec.read_only)
+    if spec.float_range:
+        desc.floating_point_range = [FloatingPointRange(from_value=spec.float_range[0], to_value=spec.float_range[1])]
+    if spec.int_range:
+        desc.integer_range = [IntegerRange(from_value=spec.int_range[0], to_value=spec.int_range[1], step=1)]
+    return desc
+
+
+def load_model(config: NodeConfig) -> Any:
+    """The VO model on the configured device; raises ``StartupError`` (never runs with random weights)."""
+    if config.device.startswith("cuda") and not torch.cuda.is_available():
+        raise StartupError(f"device={config.device!r} requested but torch {torch.__version__} sees no CUDA device; use device:=cpu")
+    path = config.checkpoint or str(default_checkpoint_path())
+    if not config.checkpoint and not default_checkpoint_path().exists():
+        raise StartupError(f"the bundled default model is missing: {path}; pass -p checkpoint:=<file>")
+    try:
+        return load_checkpoint(path, device=config.device, matcher=config.matcher), path
+    except TartanVOError as exc:
+        raise StartupError(f"cannot load checkpoint {path}: {exc}") from exc
+
+
+class TartanVONode(Node):
+    """Subscribes ``image``/``camera_info`` (+ ``scale``/``speed``); publishes /tartanvo/odom, pose, path, /diagnostics."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        try:
+            for spec in PARAMS:
+                self.declare_parameter(spec.name, spec.default, descriptor_for(spec))
+        except ParameterException as exc:  # wrong type or outside the descriptor's range
+            raise StartupError(f"invalid parameter: {exc}") from exc
+        try:
+            self._config = config_from_values(self._param_values())
+        except ConfigError as exc:
+            raise StartupError(f"invalid parameters: {exc}") from exc
+        torch.set_num_threads(self._config.num_threads)
+        model, self._checkpoint_path = load_model(self._config)
+        self._model_info = self._describe_model(model)
+        self._stats = NodeStats()
+        self._session = VOSession(model, PipelineConfig(device=self._config.device, max_gap_ns=self._config.max_gap_ns))
+        self._integrator = TrajectoryIntegrator(T_base_cam=self._config.T_base_cam.copy())
+        self._scale = self._make_scale_source(self._config)
+        self._cov = self._cov_params(self._config)
+        self._pose_cov = np.zeros((6, 6))
+        self._last_stamp_ns: Optional[int] = None
+        self._extrinsic_resolved = False
+        self._state_lock = threading.Lock()
+        self._slot: LatestSlot[Image] = LatestSlot()
+        self._path: Deque[PoseStamped] = deque(maxlen=self._config.path_max_length)
+        self._create_interfaces(self._config)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self._running = True
+        self._worker = threading.Thread(target=self._work, name="tartanvo_inference", daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f"ready: model {self._checkpoint_path} (matcher {self._model_info['matcher']}, trained on "
+            f"{self._model_info['trained_on']}) on {self._config.device}; image {self._image_sub.topic_name}, "
+            f"scale_source {self._config.scale_source}; tf2_ros {'available' if tf2_ros else 'not importable (no TF)'}"
+        )
+
+    # ---- setup -------------------------------------------------------------------------------------------
+    def _param_values(self) -> Dict[str, Any]:
+        return {spec.name: self.get_parameter(spec.name).value for spec in PARAMS}
+
+    @staticmethod
+    def _describe_model(model: Any) -> Dict[str, str]:
+        meta = model.metadata
+        return {"matcher": str(meta.matcher), "trained_on": str(meta.trained_on), "source": str(meta.source)}
+
+    @staticmethod
+    def _make_scale_source(config: NodeConfig) -> ScaleSource:
+        return ScaleSource(config.scale_source, config.fixed_speed_mps, config.fixed_step_m, config.scale_timeout_ns)
+
+    @staticmethod
+    def _cov_params(config: NodeConfig) -> CovarianceParams:
+        return CovarianceParams(config.cov_translation_rel, config.cov_translation_floor_m, config.cov_rotation_rad)
+
+    def _create_interfaces(self, config: NodeConfig) -> None:
+        qos_in = input_qos(config.qos_reliability, config.qos_depth)
+        self._image_sub = self.create_subscription(Image, "image", self._on_image, qos_in)
+        self._info_sub = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, qos_in)
+        self._latched_info_sub: Optional[Any] = None
+        self._latched_watch = self.create_timer(LATCHED_WATCH_PERIOD_S, self._watch_latched_camera_info)
+        self._camera = CameraState(config.rectified_input, self._image_sub.topic_name, config.intrinsics_px)
+        if config.scale_source == "topic":
+            self.create_subscription(Float32, "scale", self._on_scale, qos_in)
+        elif config.scale_source == "odometry":
+            speed_type = Odometry if config.scale_odometry_type == "odometry" else TwistStamped
+            self.create_subscription(speed_type, "speed", self._on_speed, qos_in)
+        self._odom_pub = self.create_publisher(Odometry, "/tartanvo/odom", OUTPUT_QOS)
+        self._pose_pub = self.create_publisher(PoseStamped, "/tartanvo/pose", OUTPUT_QOS)
+        self._path_pub = self.create_publisher(Path, "/tartanvo/path", OUTPUT_QOS) if config.publish_path else None
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.create_timer(config.diagnostics_period_s, self._publish_diagnostics)
+        self._tf_broadcaster = tf2_ros.TransformBroadcaster(self) if tf2_ros and config.publish_tf else None
+        self._tf_buffer = None
+        if tf2_ros and config.use_tf_extrinsic:
+            self._tf_buffer = tf2_ros.Buffer()
+            self._tf_listener = tf2_ros.TransformListener(self._tf_buffer, self, spin_thread=True)
+
+    # ---- parameters --------------------------------------------------------------------------------------
+    def _on_set_parameters(self, params: List[Parameter]) -> SetParametersResult:
+        """Reject a change unless the resulting full configuration is valid (reason in the result)."""
+        values = self._param_values()
+        values.update({p.name: p.value for p in params})
+        try:
+            config_from_values(values)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params: List[Parameter]) -> None:
+        """Apply accepted run-time changes (scale, gap, covariance)."""
+        config = config_from_values(self._param_values())
+        with self._state_lock:
+            self._config = config
+            self._session.config.max_gap_ns = config.max_gap_ns
+            self._scale.fixed_speed_mps, self._scale.fixed_step_m = config.fixed_speed_mps, config.fixed_step_m
+            self._scale.timeout_ns = config.scale_timeout_ns
+            self._cov = self._cov_params(config)
+        self.get_logger().info("parameters updated: " + ", ".join(f"{p.name}={p.value}" for p in params))
+
+    # ---- input callbacks (executor thread, never blocking) ------------------------------------------------
+    def _on_image(self, msg: Image) -> None:
+        self._stats.received(time.monotonic())
+        if self._slot.put(msg):
+            self._stats.drop("stale")
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            rebuilt = self._camera.update_camera_info(msg)
+        except (CameraInfoError, MessageFieldError) as exc:
+            self._drop("bad_camera_info", f"CameraInfo rejected (the last valid one stays in use): {exc}")
+            return
+        if rebuilt:
+            self._stats.camera_model_built()
+            self.get_logger().info(
+                f"camera model from CameraInfo: {msg.width}x{msg.height}, distortion {msg.distortion_model or 'none'}, "
+                f"{'input treated as rectified' if self._camera.already_rectified else 'undistorted when needed'}"
+            )
+
+    def _watch_latched_camera_info(self) -> None:
+        """Add the transient-local subscription once a latched (transient-local, reliable) publisher appears.
+
+        Created only then, so volatile camera drivers never see an incompatible-QoS subscription (and warn).
+        """
+        for info in self.get_publishers_info_by_topic(self._info_sub.topic_name):
+            qos = info.qos_profile
+            if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL and qos.reliability == ReliabilityPolicy.RELIABLE:
+                self._latched_info_sub = self.create_subscription(
+                    CameraInfo, self._info_sub.topic_name, self._on_camera_info, LATCHED_CAMERA_INFO_QOS
+                )
+                self._latched_watch.cancel()
+                self.get_logger().info(f"latched CameraInfo publisher on {self._info_sub.topic_name}: subscribed transient-local")
+                return
+
+    def _on_scale(self, msg: Float32) -> None:
+        reason = self._scale.set_topic_scale(float(msg.data), time.monotonic_ns())
+        if reason:
+            self._drop("bad_scale", reason)
+
+    def _on_speed(self, msg: Any) -> None:
+        twist = msg.twist.twist if isinstance(msg, Odometry) else msg.twist
+        try:
+            stamp_ns = header_stamp_ns(msg)
+        except (TimeRangeError, MessageFieldError) as exc:
+            self._drop("bad_scale", f"speed message stamp: {exc}")
+            return
+        reason = self._scale.set_speed((twist.linear.x, twist.linear.y, twist.linear.z), stamp_ns)
+        if reason:
+            self._drop("bad_scale", reason)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self._state_lock:
+            self._session.reset()
+            self._integrator.reset()
+            self._pose_cov = np.zeros((6, 6))
+            self._last_stamp_ns = None
+            self._path.clear()
+        self._stats.reset()
+        self.get_logger().info("trajectory reset to identity; the next image starts a new pair")
+        response.success = True
+        response.message = "trajectory restarted at identity"
+        return response
+
+    # ---- worker thread -------------------------------------------------------------------------------------
+    def _work(self) -> None:
+        while self._running:
+            msg = self._slot.take(timeout_s=0.2)
+            if msg is None:
+                continue
+            try:
+                self._handle_frame(msg)
+            except Exception as exc:  # noqa: BLE001 - keep the worker alive; the error is counted and logged
+                self._drop("internal_error", f"unexpected {type(exc).__name__}: {exc}")
+
+    def _handle_frame(self, msg: Image) -> None:
+        """Decode, rectify and run one frame; every failure becomes a counted, throttled drop."""
+        try:
+            stamp_ns = self._stamp_of(msg)
+            frame, k = self._camera.prepare(self._decode(msg))
+            self._resolve_extrinsic(msg.header.frame_id)
+            with self._state_lock:
+                self._step(frame, k, stamp_ns)
+        except FrameRejected as exc:
+            self._drop(exc.reason, str(exc))
+
+    @staticmethod
+    def _stamp_of(msg: Image) -> int:
+        try:
+            return header_stamp_ns(msg)
+        except (TimeRangeError, MessageFieldError) as exc:
+            raise FrameRejected("bad_stamp", f"image stamp unusable: {exc}") from exc
+
+    @staticmethod
+    def _decode(msg: Image) -> Any:
+        try:
+            return image_to_bgr8(msg)
+        except UnsupportedEncodingError as exc:
+            raise FrameRejected("unsupported_encoding", str(exc)) from exc
+        except (ImageLayoutError, MessageFieldError) as exc:
+            raise FrameRejected("bad_image", str(exc)) from exc
+
+    def _step(self, frame: Any, k: Any, stamp_ns: int) -> None:
+        """Pair the frame with the previous one and publish the motion (holds the state lock)."""
+        last = self._last_stamp_ns
+        if last is not None and stamp_ns <= last:
+            raise FrameRejected("bad_stamp", f"stamp {stamp_ns} ns is not after the previous frame's {last} ns")
+        if last is not None and stamp_ns - last > self._config.max_gap_ns:
+            self._stats.gap_restart()
+            self._log_throttled("gap", f"gap of {(stamp_ns - last) * 1e-9:.3f} s > max_gap_s: pairing restarts here")
+            self._session.reset()
+            last = None
+        step_m = 1.0
+        if last is not None:
+            try:
+                step_m = self._scale.step_m(stamp_ns - last, stamp_ns, time.monotonic_ns())
+            except ScaleUnavailable as exc:
+                raise FrameRejected("no_scale", str(exc)) from exc
+        estimate = self._infer(frame, stamp_ns, k)
+        self._last_stamp_ns = stamp_ns
+        if estimate is not None and last is not None:
+            self._publish_motion(estimate, step_m, stamp_ns - last, stamp_ns)
+
+    def _infer(self, frame: Any, stamp_ns: int, k: Any) -> Optional[MotionEstimate]:
+        start = time.perf_counter()
+        try:
+            estimate = self._session.process(frame, stamp_ns, k)
+        except InputError as exc:  # e.g. non-finite network output: session state kept
+            raise FrameRejected("model_failure", str(exc)) from exc
+        except Exception as exc:  # noqa: BLE001 - a network failure must not kill the node
+            self._session.reset()
+            self._last_stamp_ns = None
+            raise FrameRejected("model_failure", f"inference failed ({type(exc).__name__}: {exc}); pairing restarts") from exc
+        self._stats.processed(estimate.inference_ms if estimate else (time.perf_counter() - start) * 1e3)
+        return estimate
+
+    def _publish_motion(self, est: MotionEstimate, step_m: float, dt_ns: int, stamp_ns: int) -> None:
+        """Integrate one step; publish odom/pose/path/TF only if everything is finite (else roll back)."""
+        dt_s = dt_ns * 1e-9
+        previous = self._integrator.T_odom_base.copy()
+        T_odom_base, delta = self._integrator.step(est.T_prev_curr, step_m)
+        k = inflation(est.texture_fraction, est.flow_median_px, est.epipolar_residual_px, est.translation_norm_raw)
+        step_cov = step_covariance(self._cov, step_m, k)
+        twist_cov = twist_covariance(step_cov, dt_s)
+        pose_cov = propagate_pose_covariance(self._pose_cov, previous[:3, :3], step_cov)
+        linear, angular = delta[:3, 3] / dt_s, rotvec_from_matrix(delta[:3, :3]) / dt_s
+        if not all(np.all(np.isfinite(a)) for a in (T_odom_base, linear, angular, pose_cov, twist_cov)):
+            self._integrator.T_odom_base = previous
+            raise FrameRejected("non_finite_output", "pose, twist or covariance not finite: step discarded")
+        self._pose_cov = pose_cov
+        cfg = self._config
+        self._odom_pub.publish(
+            odometry_msg(Odometry, T_odom_base, stamp_ns, cfg.odom_frame, cfg.base_frame, linear=linear,
+                         angular=angular, pose_covariance=pose_cov, twist_covariance=twist_cov)
+        )
+        pose = pose_stamped_msg(PoseStamped, T_odom_base, stamp_ns, cfg.odom_frame)
+        self._pose_pub.publish(pose)
+        if self._path_pub is not None:
+            self._path.append(pose)
+            self._path_pub.publish(Path(header=pose.header, poses=list(self._path)))
+        if self._tf_broadcaster is not None:
+            self._tf_broadcaster.sendTransform(
+                transform_stamped_msg(TransformStamped, T_odom_base, stamp_ns, cfg.odom_frame, cfg.base_frame)
+            )
+        self._stats.published(time.monotonic())
+
+    def _resolve_extrinsic(self, camera_frame: str) -> None:
+        """Once: take T_base_cam from TF (base_frame <- image frame_id) if possible, else keep the parameter."""
+        if self._extrinsic_resolved:
+            return
+        self._extrinsic_resolved = True
+        if self._tf_buffer is None:
+            return
+        if not camera_frame:
+            self.get_logger().warning("image header.frame_id is empty: using the camera_to_base parameter")
+            return
+        try:
+            tf = self._tf_buffer.lookup_transform(
+                self._config.base_frame, camera_frame, rclpy.time.Time(), timeout=rclpy.duration.Duration(seconds=TF_LOOKUP_TIMEOUT_S)
+            )
+        except Exception as exc:  # noqa: BLE001 - tf2 raises several unrelated exception types
+            self.get_logger().warning(f"no TF {self._config.base_frame} <- {camera_frame} ({exc}): using the camera_to_base parameter")
+            return
+        t, q = tf.transform.translation, tf.transform.rotation
+        T_base_cam = make_transform(matrix_from_quat_xyzw([q.x, q.y, q.z, q.w]), [t.x, t.y, t.z])
+        with self._state_lock:
+            self._integrator.T_base_cam = T_base_cam
+        self.get_logger().info(f"camera extrinsic from TF {self._config.base_frame} <- {camera_frame}")
+
+    # ---- logging and diagnostics ---------------------------------------------------------------------------
+    def _drop(self, reason: str, detail: str) -> None:
+        self._stats.drop(reason)
+        self._log_throttled(reason, f"frame dropped [{reason}]: {detail}")
+
+    def _log_throttled(self, key: str, text: str) -> None:
+        if self._stats.should_log(key, time.monotonic(), LOG_PERIOD_S):
+            self.get_logger().warning(text)
+
+    def _publish_diagnostics(self) -> None:
+        snap = self._stats.snapshot(time.monotonic())
+        level, message = self._stats.status(snap)
+        info = {"checkpoint": self._checkpoint_path, "device": self._config.device, **self._model_info}
+        status = DiagnosticStatus(
+            level=_LEVELS[level], name=f"{self.get_name()}: visual odometry", message=message, hardware_id=self._image_sub.topic_name,
+            values=[KeyValue(key=k, value=v) for k, v in key_values(snap, info)],
+        )
+        header = Header(stamp=self.get_clock().now().to_msg())
+        self._diag_pub.publish(DiagnosticArray(header=header, status=[status]))
+
+    def destroy_node(self) -> None:
+        """Stop the worker thread (after at most one inference), then destroy the node."""
+        self._running = False
+        self._slot.close()
+        if self._worker.is_alive():
+            self._worker.join()
+        super().destroy_node()
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Run the node until Ctrl-C / SIGTERM (exit 0); exit 1 if it cannot start (reason logged)."""
+    rclpy.init(args=args)
+    node: Optional[TartanVONode] = None
+    try:
+        node = TartanVONode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except StartupError as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

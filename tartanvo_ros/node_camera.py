@@ -1,0 +1,90 @@
+"""Camera model of the image stream: latest CameraInfo (rebuilt only when it changes) or fx/fy/cx/cy parameters.
+
+Rectification rule (``rectified_input``): ``true`` -> images are used as they are; ``false`` -> images are
+remapped with the CameraInfo's K, D, R, P when it needs it (nonzero D, R != I or P != K; a no-op otherwise);
+``auto`` -> ``true`` if the image topic's last name starts with ``image_rect`` (e.g. RealSense
+``.../image_rect_raw``), else ``false``. Either way the network gets P's intrinsics (image_geometry's rule).
+"""
+from __future__ import annotations
+
+from typing import Any, Optional, Tuple
+
+import numpy as np
+import numpy.typing as npt
+
+from msg_adapters import CameraModel, is_rectified_topic
+
+from .errors import TartanVOError
+from .preprocess import Intrinsics
+
+UInt8Image = npt.NDArray[np.uint8]
+
+
+class FrameRejected(TartanVOError):
+    """A frame cannot be used; ``reason`` is a drop-counter name, the message says why."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+def camera_info_key(msg: Any) -> Tuple[Any, ...]:
+    """Hashable content of a CameraInfo (size, model, K, D, R, P, binning, ROI); NaNs compare equal (bytes)."""
+    roi = msg.roi
+    arrays = tuple(np.asarray(getattr(msg, n), dtype=np.float64).tobytes() for n in ("k", "d", "r", "p"))
+    return (
+        int(msg.width), int(msg.height), str(msg.distortion_model), *arrays,
+        int(msg.binning_x), int(msg.binning_y),
+        int(roi.x_offset), int(roi.y_offset), int(roi.width), int(roi.height), bool(roi.do_rectify),
+    )
+
+
+class CameraState:
+    """Turns decoded BGR frames into (rectified frame, intrinsics) for the pipeline."""
+
+    def __init__(self, rectified_input: str, image_topic: str, intrinsics_px: Optional[Tuple[float, float, float, float]]) -> None:
+        if rectified_input not in ("auto", "true", "false"):
+            raise ValueError(f"rectified_input must be auto, true or false, got {rectified_input!r}")
+        self.already_rectified = rectified_input == "true" or (rectified_input == "auto" and is_rectified_topic(image_topic))
+        self._param_px = intrinsics_px
+        self._info_key: Optional[Tuple[Any, ...]] = None
+        self._info_model: Optional[CameraModel] = None
+        self._param_model: Optional[CameraModel] = None
+
+    @property
+    def has_camera_info(self) -> bool:
+        return self._info_model is not None
+
+    def update_camera_info(self, msg: Any) -> bool:
+        """Take a CameraInfo; True if the model was rebuilt (content changed). Raises ``CameraInfoError``.
+
+        A rejected CameraInfo leaves the last valid model in use.
+        """
+        key = camera_info_key(msg)
+        if key == self._info_key:
+            return False
+        model = CameraModel.from_camera_info(msg)
+        self._info_model, self._info_key = model, key
+        return True
+
+    def _model_for(self, width: int, height: int) -> CameraModel:
+        """The CameraInfo model, else one from parameters for this image size; ``FrameRejected`` if neither."""
+        if self._info_model is not None:
+            return self._info_model
+        if self._param_px is None:
+            raise FrameRejected("no_intrinsics", "no CameraInfo received and fx/fy parameters not set: waiting")
+        if self._param_model is None or (self._param_model.width, self._param_model.height) != (width, height):
+            self._param_model = CameraModel.from_intrinsics(*self._param_px, width, height)
+        return self._param_model
+
+    def prepare(self, bgr: UInt8Image) -> Tuple[UInt8Image, Intrinsics]:
+        """(rectified BGR, its intrinsics) for an (H, W, 3) frame; raises ``FrameRejected``."""
+        height, width = int(bgr.shape[0]), int(bgr.shape[1])
+        model = self._model_for(width, height)
+        if (model.width, model.height) != (width, height):
+            raise FrameRejected(
+                "size_mismatch", f"image is {width}x{height} but the CameraInfo describes {model.width}x{model.height}"
+            )
+        out = bgr if self.already_rectified else model.rectify_image(bgr)
+        k = model.rectified_intrinsics
+        return np.ascontiguousarray(out), Intrinsics(k.fx, k.fy, k.cx, k.cy, width, height)

@@ -1,0 +1,83 @@
+"""Covariance model of the published odometry (no ROS imports).
+
+Per step (one image pair) the relative motion gets a diagonal 6x6 covariance over
+(x, y, z, rot_x, rot_y, rot_z) in the body frame (base_link of the previous frame):
+
+    sigma_t = k * (cov_translation_rel * step_m + cov_translation_floor_m)       (m, per axis)
+    sigma_r = k * cov_rotation_rad                                              (rad, per axis)
+    k = min(K_MAX, k_texture * k_flow * k_epipolar * k_norm)                    (inflation, >= 1)
+
+    k_texture  = max(1, TEXTURE_REF / max(texture_fraction, 1e-3))               few textured pixels
+    k_flow     = 1 + (max(0, flow_median_px - FLOW_REF_PX) / FLOW_REF_PX)^2      huge apparent motion
+    k_epipolar = 1 + (epipolar_residual_px / EPIPOLAR_REF_PX)^2                  flow disagrees with the motion
+    k_norm     = max(1, NORM_REF / max(translation_norm_raw, 1e-6))              tiny raw step: direction ill-defined
+
+Twist covariance = step covariance / dt^2 (the twist is the step divided by dt).
+Pose covariance (odom frame, position and fixed-axis orientation) accumulates the step covariances rotated
+into the odom frame: ``P += blockdiag(R S_t R^T, R S_r R^T)`` with ``R`` = orientation of the previous body.
+It ignores the coupling of heading error into position (so it under-estimates long-range position drift),
+and it only grows, as for any odometry; the node's reset service sets it back to zero.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+TEXTURE_REF = 0.2
+"""Texture fraction at and above which the image counts as well textured."""
+FLOW_REF_PX = 64.0
+"""Median flow (px of the 640x448 network image) above which matching becomes unreliable."""
+EPIPOLAR_REF_PX = 1.0
+"""Median Sampson residual (px) at which the inflation for epipolar inconsistency is 2."""
+NORM_REF = 0.02
+"""Raw (de-normalised) network translation norm below which the direction is considered ill-defined."""
+K_MAX = 1.0e4
+"""Upper bound of the inflation factor (keeps covariances finite)."""
+
+
+@dataclass(frozen=True)
+class CovarianceParams:
+    """Base standard deviations of a reliable step (see the module docstring)."""
+
+    translation_rel: float = 0.05
+    translation_floor_m: float = 0.001
+    rotation_rad: float = 0.002
+
+
+def inflation(texture_fraction: float, flow_median_px: float, epipolar_residual_px: float, translation_norm_raw: float) -> float:
+    """Reliability inflation factor ``k`` in [1, K_MAX]; non-finite cues give K_MAX."""
+    cues = (texture_fraction, flow_median_px, epipolar_residual_px, translation_norm_raw)
+    if not all(np.isfinite(c) for c in cues):
+        return K_MAX
+    k_texture = max(1.0, TEXTURE_REF / max(texture_fraction, 1e-3))
+    k_flow = 1.0 + (max(0.0, flow_median_px - FLOW_REF_PX) / FLOW_REF_PX) ** 2
+    k_epipolar = 1.0 + (max(0.0, epipolar_residual_px) / EPIPOLAR_REF_PX) ** 2
+    k_norm = max(1.0, NORM_REF / max(translation_norm_raw, 1e-6))
+    return float(min(K_MAX, k_texture * k_flow * k_epipolar * k_norm))
+
+
+def step_covariance(params: CovarianceParams, step_m: float, k: float) -> FloatArray:
+    """Diagonal 6x6 covariance of one step of length ``step_m`` with inflation ``k`` (body frame)."""
+    sigma_t = k * (params.translation_rel * abs(step_m) + params.translation_floor_m)
+    sigma_r = k * params.rotation_rad
+    return np.diag([sigma_t**2] * 3 + [sigma_r**2] * 3)
+
+
+def twist_covariance(step_cov: FloatArray, dt_s: float) -> FloatArray:
+    """Covariance of step / dt (m/s, rad/s) for a step covariance over ``dt_s`` seconds."""
+    if not dt_s > 0:
+        raise ValueError(f"dt must be > 0 s, got {dt_s}")
+    return step_cov / (dt_s * dt_s)
+
+
+def propagate_pose_covariance(pose_cov: FloatArray, R_odom_prevbase: FloatArray, step_cov: FloatArray) -> FloatArray:
+    """Pose covariance (6x6, odom frame) after a body-frame step taken at orientation ``R_odom_prevbase`` (3x3)."""
+    rot = np.zeros((6, 6))
+    rot[:3, :3] = R_odom_prevbase
+    rot[3:, 3:] = R_odom_prevbase
+    added = rot @ step_cov @ rot.T
+    return np.asarray(pose_cov + 0.5 * (added + added.T), dtype=np.float64)
