@@ -1,0 +1,259 @@
+"""Benchmark (not a test): ms per pair of the published architecture and of the default pipeline.
+
+Run ``tartanvo-bench`` (or ``python -m tartanvo_ros.bench``). Each case runs in its own process so that
+its peak RSS is its own. Cases:
+
+- ``official-plain``: the published two-stage network as a plain port: both images' feature pyramids
+  recomputed for every pair, straightforward per-displacement correlation.
+- ``official-optimised``: the same network streaming (each frame encoded once, the previous frame's
+  pyramid cached), vectorised correlation, ``inference_mode``.
+- ``matching-only`` / ``pose-only``: the two stages of the published network alone (640x448).
+- ``default-pipeline``: the bundled default (DIS matcher + our pose network) through ``VOSession`` on
+  752x480 frames (EuRoC size), pre/post-processing included.
+
+Timings do not depend on the weights' values, so the published architecture is timed with random
+weights (the official file cannot be downloaded here). The achieved fraction of the fp32 peak is given
+against two peaks: the theoretical one of this CPU (cores x clock x fp32 FLOP/cycle: 32 with AVX2 FMA,
+64 with two AVX-512 FMA units) and the one a large fp32 matrix product actually reaches here.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+from typing import Any, Callable, Dict, List
+
+import numpy as np
+import torch
+
+from .checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
+from .network import VONet, correlation, correlation_reference
+from .pipeline import VOSession
+from .preprocess import Intrinsics
+
+EUROC_K = Intrinsics(458.654, 457.296, 367.215, 248.375, 752, 480)
+
+
+def _frames(n: int, height: int, width: int, seed: int = 0) -> List[np.ndarray]:
+    """A sequence of textured frames panning right by 2 px per frame (uint8 BGR)."""
+    rng = np.random.default_rng(seed)
+    import cv2
+
+    base = cv2.resize(rng.integers(0, 256, (height // 6, (width + 2 * n) // 6), dtype=np.uint8), (width + 2 * n, height))
+    return [np.ascontiguousarray(np.repeat(base[:, 2 * i : 2 * i + width, None], 3, axis=2)) for i in range(n)]
+
+
+def _tensor(img: np.ndarray, device: torch.device) -> torch.Tensor:
+    return torch.from_numpy(img[:448, :640].transpose(2, 0, 1).astype(np.float32) / 255.0)[None].to(device)
+
+
+def _time(fn: Callable[[int], Any], repeats: int, warmup: int, device: torch.device) -> List[float]:
+    for i in range(warmup):
+        fn(i)
+    out = []
+    for i in range(repeats):
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        fn(warmup + i)
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        out.append((time.perf_counter() - start) * 1e3)
+    return out
+
+
+def _official_model(device: torch.device, plain: bool) -> VONet:
+    torch.manual_seed(0)
+    model = VONet().eval().to(device)
+    model.flowNet.correlation_fn = correlation_reference if plain else correlation
+    return model
+
+
+def _count_gflop(fn: Callable[[], Any]) -> float:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with counter:
+        fn()
+    return counter.get_total_flops() / 1e9
+
+
+def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[str, Any]:
+    """Time one case in this process; returns its statistics (ms per pair, FLOPs, peak RSS)."""
+    torch.set_num_threads(threads)
+    device = torch.device(device_name)
+    result: Dict[str, Any] = {"case": name, "device": device_name, "threads": threads}
+    with torch.inference_mode():
+        if name.startswith("official") or name in ("matching-only", "pose-only"):
+            frames = [_tensor(f, device) for f in _frames(repeats + 3, 448, 640)]
+            layer = torch.rand(1, 2, 112, 160, device=device)
+            model = _official_model(device, plain=(name == "official-plain"))
+            if name == "official-plain":
+                step = lambda i: model(frames[i], frames[i + 1], layer)  # noqa: E731
+                gflop = _count_gflop(lambda: step(0))
+            elif name == "official-optimised":
+                cache: Dict[int, Any] = {}
+
+                def step(i: int) -> Any:
+                    prev = cache.pop(i, None)
+                    if prev is None:
+                        prev = model.encode(frames[i])
+                    cur = model.encode(frames[i + 1])
+                    cache[i + 1] = cur
+                    return model.forward_features(prev, cur, layer)
+
+                gflop = _count_gflop(lambda: model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)) - _count_gflop(lambda: model.encode(frames[0]))
+            elif name == "matching-only":
+                step = lambda i: model.flowNet(frames[i], frames[i + 1])  # noqa: E731
+                gflop = _count_gflop(lambda: step(0))
+            else:
+                flow = torch.rand(1, 2, 112, 160, device=device)
+                step = lambda i: model.pose_from_flow(flow, layer)  # noqa: E731
+                gflop = _count_gflop(lambda: step(0))
+            times = _time(step, repeats, warmup=1, device=device)
+            result["gflop_per_pair"] = gflop
+        elif name == "default-pipeline":
+            path = default_checkpoint_path()
+            if path.exists():
+                model = load_checkpoint(path, device=device_name)
+                result["model"] = str(path)
+            else:
+                model = build_model(ModelMetadata(matcher="dis", pose_width=0.5))
+                result["model"] = "architecture of the default (DIS + width-0.5 pose net), random weights: bundled file missing"
+            session = VOSession(model)
+            frames_np = _frames(repeats + 3, 480, 752)
+            session.process(frames_np[0], 0, EUROC_K)
+            times = _time(lambda i: session.process(frames_np[i + 1], (i + 1) * 50_000_000, EUROC_K), repeats, 1, device)
+        else:
+            raise ValueError(f"unknown case {name!r}")
+    result["ms"] = times
+    result["ms_median"] = statistics.median(times)
+    result["ms_p90"] = float(np.percentile(times, 90))
+    result["fps"] = 1e3 / result["ms_median"]
+    result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return result
+
+
+def _worker(args: "tuple[str, int, str, int]", queue: "mp.Queue[Dict[str, Any]]") -> None:
+    queue.put(run_case(*args))
+
+
+def run_isolated(name: str, repeats: int, device: str, threads: int) -> Dict[str, Any]:
+    """Run one case in a fresh process (so peak RSS is per case)."""
+    ctx = mp.get_context("spawn")
+    queue: "mp.Queue[Dict[str, Any]]" = ctx.Queue()
+    proc = ctx.Process(target=_worker, args=((name, repeats, device, threads), queue))
+    proc.start()
+    result = queue.get()
+    proc.join()
+    return result
+
+
+def theoretical_peak_gflops(threads: int) -> float:
+    """cores x clock x fp32 FLOP/cycle, from /proc/cpuinfo (AVX-512 assumed to have two FMA units)."""
+    flags, mhz = "", 2000.0
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags") and not flags:
+                    flags = line
+                elif line.startswith("cpu MHz"):
+                    mhz = float(line.split(":")[1])
+    except OSError:
+        pass
+    per_cycle = 64 if " avx512f" in flags else 32 if " fma" in flags else 16
+    return threads * mhz / 1e3 * per_cycle
+
+
+def measured_gemm_gflops(threads: int, n: int = 2048, repeats: int = 5) -> float:
+    """Best fp32 GFLOP/s of an n x n matrix product on ``threads`` threads (an achievable peak)."""
+    torch.set_num_threads(threads)
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    torch.mm(a, b)
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        torch.mm(a, b)
+        best = min(best, time.perf_counter() - start)
+    return 2 * n**3 / best / 1e9
+
+
+def machine_description() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{cpu}, {os.cpu_count()} logical CPUs, torch {torch.__version__}, Python {platform.python_version()}"
+
+
+def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops: float) -> str:
+    """Markdown table of the cases; % columns against the theoretical and the measured-GEMM fp32 peak."""
+    rows = [
+        "| case | device | ms/pair median | p90 | frames/s | GFLOP/pair | GFLOP/s | % theoretical peak | % GEMM peak | peak RSS MB |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        gflop = r.get("gflop_per_pair")
+        if gflop:
+            rate = gflop / (r["ms_median"] / 1e3)
+            flops = f"{gflop:.1f} | {rate:.0f} | {100 * rate / peak_gflops:.0f} | {100 * rate / gemm_gflops:.0f}"
+        else:
+            flops = "- | - | - | -"
+        rows.append(
+            f"| {r['case']} | {r['device']} | {r['ms_median']:.1f} | {r['ms_p90']:.1f} | {r['fps']:.1f} | {flops} | {r['peak_rss_mb']:.0f} |"
+        )
+    return "\n".join(rows)
+
+
+def main(argv: "List[str] | None" = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--cases", nargs="+", default=["official-plain", "official-optimised", "matching-only", "pose-only", "default-pipeline"])
+    parser.add_argument("--repeats", type=int, default=10, help="timed pairs per case (after one warm-up)")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda")
+    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
+    parser.add_argument("--peak-gflops", type=float, default=None, help="theoretical fp32 peak, GFLOP/s (default: from /proc/cpuinfo)")
+    parser.add_argument("--node", action="store_true", help="also measure the node end to end over DDS")
+    parser.add_argument("--json", help="also write all results to this JSON file")
+    args = parser.parse_args(argv)
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        print("--device cuda requested but torch reports no CUDA device", file=sys.stderr)
+        return 2
+    results = [run_isolated(c, args.repeats, args.device, args.threads) for c in args.cases]
+    peak = args.peak_gflops or theoretical_peak_gflops(args.threads)
+    gemm = measured_gemm_gflops(args.threads)
+    print(f"machine: {machine_description()}")
+    print(f"fp32 peak on {args.threads} threads: theoretical {peak:.0f} GFLOP/s, 2048^3 GEMM measured {gemm:.0f} GFLOP/s")
+    print(format_table(results, peak, gemm))
+    by = {r["case"]: r for r in results}
+    if "official-plain" in by and "official-optimised" in by:
+        ratio = by["official-plain"]["ms_median"] / by["official-optimised"]["ms_median"]
+        print(f"official architecture, streaming: plain/optimised = {ratio:.2f}x")
+    if "default-pipeline" in by:
+        print(f"default pipeline model: {by['default-pipeline']['model']}")
+    node_result = None
+    if args.node:
+        from .bench_node import run_node_benchmark
+
+        node_result = run_node_benchmark()
+        print(
+            f"node end to end (image published -> odometry received, DDS localhost, {node_result['rate_hz']:.0f} Hz): "
+            f"p50 {node_result['latency_ms_p50']:.1f} ms, p99 {node_result['latency_ms_p99']:.1f} ms, "
+            f"{node_result['odometry_received']}/{node_result['frames_published'] - 1} odometry messages, "
+            f"node peak RSS {node_result['node_peak_rss_mb']:.0f} MB"
+        )
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"machine": machine_description(), "peak_gflops": peak, "gemm_gflops": gemm, "results": results, "node": node_result}, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""Node end-to-end latency benchmark: image published -> odometry received, over DDS on this machine.
+
+Starts ``python -m tartanvo_ros.node`` as its own process, publishes a synthetic 752x480 mono8 stream
+with CameraInfo at ``rate_hz`` (slower than inference, so latency is not queueing), and measures for
+each odometry message the time since its image was published. Also reports the node's peak RSS
+(``VmHWM`` of its process). DDS stays on localhost (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+
+DOMAIN_ID = "41"
+
+
+def _peak_rss_mb(pid: int) -> Optional[float]:
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def run_node_benchmark(frames: int = 60, rate_hz: float = 10.0, checkpoint: str = "", warmup: int = 5) -> Dict[str, Any]:
+    """Latency statistics (ms) of the node on a synthetic stream; see the module docstring."""
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ["ROS_DOMAIN_ID"] = DOMAIN_ID
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from msg_adapters import numpy_to_image
+
+    from .bench import EUROC_K, _frames
+
+    args = [sys.executable, "-m", "tartanvo_ros.node", "--ros-args", "-r", "image:=/bench/image",
+            "-r", "camera_info:=/bench/camera_info"]
+    if checkpoint:
+        args += ["-p", f"checkpoint:={checkpoint}"]
+    node_proc = subprocess.Popen(args, env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("tartanvo_bench", context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    sent: Dict[int, float] = {}
+    latencies: List[float] = []
+    node.create_subscription(
+        Odometry, "/tartanvo/odom",
+        lambda msg: latencies.append(time.perf_counter() - sent[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec]),
+        10,
+    )
+    image_pub = node.create_publisher(Image, "/bench/image", qos_profile_sensor_data)
+    info_pub = node.create_publisher(CameraInfo, "/bench/camera_info", qos_profile_sensor_data)
+    info = CameraInfo(width=EUROC_K.width, height=EUROC_K.height, distortion_model="plumb_bob")
+    info.k = [EUROC_K.fx, 0.0, EUROC_K.cx, 0.0, EUROC_K.fy, EUROC_K.cy, 0.0, 0.0, 1.0]
+    info.p = [EUROC_K.fx, 0.0, EUROC_K.cx, 0.0, 0.0, EUROC_K.fy, EUROC_K.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    info.d = [0.0] * 5
+    try:
+        deadline = time.monotonic() + 60.0
+        while image_pub.get_subscription_count() == 0 or node.count_publishers("/tartanvo/odom") == 0:
+            if node_proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"node did not come up: {node_proc.stderr.read().decode()[-2000:] if node_proc.stderr else ''}")
+            executor.spin_once(timeout_sec=0.05)
+        gray = [f[:, :, 0].copy() for f in _frames(frames, 480, 752)]
+        period = 1.0 / rate_hz
+        for i, img in enumerate(gray):
+            stamp_ns = 1_000_000_000 + i * int(period * 1e9)
+            msg = numpy_to_image(img, "mono8", Image, stamp_ns=stamp_ns, frame_id="cam0")
+            info.header = msg.header
+            info_pub.publish(info)
+            sent[stamp_ns] = time.perf_counter()
+            image_pub.publish(msg)
+            next_at = time.perf_counter() + period
+            while time.perf_counter() < next_at:
+                executor.spin_once(timeout_sec=max(0.0, next_at - time.perf_counter()))
+        end = time.perf_counter() + 3.0
+        while len(latencies) < frames - 1 and time.perf_counter() < end:
+            executor.spin_once(timeout_sec=0.05)
+        rss = _peak_rss_mb(node_proc.pid)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        node_proc.terminate()
+        node_proc.wait(timeout=10)
+    ms = np.array(latencies[warmup:]) * 1e3
+    return {
+        "frames_published": frames,
+        "odometry_received": len(latencies),
+        "latency_ms_p50": float(np.percentile(ms, 50)) if len(ms) else float("nan"),
+        "latency_ms_p99": float(np.percentile(ms, 99)) if len(ms) else float("nan"),
+        "node_peak_rss_mb": rss,
+        "rate_hz": rate_hz,
+    }
