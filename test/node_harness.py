@@ -145,6 +145,7 @@ class Graph:
         self._spin.start()
         wait_until(lambda: self.image_pub.get_subscription_count() >= 1, 5.0, "the node to subscribe to /image")
         wait_until(lambda: self.node._odom_pub.get_subscription_count() >= 1, 5.0, "the test to subscribe to /tartanvo/odom")
+        wait_until(lambda: self.info_pub.get_subscription_count() >= 1, 5.0, "the node to subscribe to /camera_info")
 
     def _on_odom(self, msg: Any) -> None:
         with self._lock:
@@ -161,7 +162,12 @@ class Graph:
 
     def send(self, bgr: np.ndarray, stamp_ns: int, with_info: bool = True, encoding: str = "bgr8") -> None:
         if with_info:
+            first = self.counter("camera_model_builds") == 0
+            if first:
+                wait_until(lambda: self.info_pub.get_subscription_count() >= 1, 5.0, "the camera_info subscription")
             self.info_pub.publish(camera_info_msg(stamp_ns))
+            if first:  # CameraInfo and Image travel on different topics: let the first one land before the image
+                wait_until(lambda: self.counter("camera_model_builds") >= 1, 5.0, "the first CameraInfo")
         self.image_pub.publish(image_msg(bgr, stamp_ns, encoding=encoding))
 
     def settle(self, timeout_s: float = 30.0) -> None:

@@ -1,0 +1,349 @@
+"""In-process ROS graph tests of tartanvo_node (real DDS on localhost, one domain per test, 62-75)."""
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from typing import Any, Dict, Iterator
+
+import numpy as np
+import pytest
+
+from node_harness import DT_NS, T0_NS, Graph, camera_info_msg, forward_frames, image_msg, random_checkpoint, wait_until
+
+rclpy = pytest.importorskip("rclpy")
+
+_DOMAINS = itertools.cycle(range(62, 76))
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> str:
+    return str(random_checkpoint(tmp_path_factory.mktemp("ckpt")))
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return forward_frames(6)
+
+
+@pytest.fixture
+def make_graph(checkpoint) -> Iterator[Any]:
+    graphs = []
+
+    def make(params: Dict[str, Any] = None, **kw: Any) -> Graph:
+        base = {"checkpoint": checkpoint, "num_threads": 1, "diagnostics_period_s": 0.2}
+        g = Graph(next(_DOMAINS), {**base, **(params or {})}, **kw)
+        graphs.append(g)
+        return g
+
+    yield make
+    for g in graphs:
+        g.close()
+
+
+def stamp_of(msg: Any) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def assert_finite_odometry(msg: Any) -> None:
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    values = [p.x, p.y, p.z, q.x, q.y, q.z, q.w, *msg.pose.covariance, *msg.twist.covariance]
+    t = msg.twist.twist
+    values += [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z]
+    assert all(math.isfinite(v) for v in values)
+    for cov in (msg.pose.covariance, msg.twist.covariance):
+        c = np.asarray(cov).reshape(6, 6)
+        assert np.all(np.diag(c) > 0) and np.allclose(c, c.T)
+
+
+def run_frames(g: Graph, frames, start: int = 0, received_before: int = 0, **kw: Any) -> None:
+    for i, frame in enumerate(frames):
+        g.send_and_wait(frame, T0_NS + (start + i) * DT_NS, received_before + i + 1, **kw)
+
+
+def wait_odom(g: Graph, count: int, timeout_s: float = 5.0) -> list:
+    wait_until(lambda: len(g.odom_copy()) >= count, timeout_s, f"{count} odometry messages")
+    return g.odom_copy()
+
+
+def test_one_odometry_per_frame_with_stamps_frames_and_covariance(make_graph, frames):
+    g = make_graph()
+    run_frames(g, frames)
+    odom = wait_odom(g, len(frames) - 1)
+    assert [stamp_of(m) for m in odom] == [T0_NS + i * DT_NS for i in range(1, len(frames))]
+    assert all(m.header.frame_id == "odom" and m.child_frame_id == "base_link" for m in odom)
+    for m in odom:
+        assert_finite_odometry(m)
+    traces = [np.trace(np.asarray(m.pose.covariance).reshape(6, 6)) for m in odom]
+    assert traces == sorted(traces) and traces[-1] > traces[0]  # pose uncertainty grows
+
+
+def test_camera_model_rebuilt_only_when_camera_info_changes(make_graph, frames):
+    g = make_graph()
+    run_frames(g, frames[:3])  # CameraInfo with every image, identical content
+    assert g.counter("camera_model_builds") == 1
+    g.info_pub.publish(camera_info_msg(T0_NS, fx=300.0))
+    wait_until(lambda: g.counter("camera_model_builds") == 2, 5.0, "the changed CameraInfo")
+    run_frames(g, frames[3:4], start=3, received_before=3, with_info=False)
+    assert g.counter("camera_model_builds") == 2
+
+
+def test_latched_camera_info_published_once_before_the_node_starts(make_graph, frames):
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    g = make_graph(camera_info_qos=latched, before_node=lambda graph: graph.info_pub.publish(camera_info_msg()))
+    wait_until(lambda: g.counter("camera_model_builds") == 1, 5.0, "the latched CameraInfo")
+    run_frames(g, frames[:3], with_info=False)
+    assert len(wait_odom(g, 2)) == 2 and g.counter("no_intrinsics") == 0
+
+
+def test_volatile_best_effort_camera_info_publisher(make_graph, frames):
+    from rclpy.qos import qos_profile_sensor_data
+
+    g = make_graph(camera_info_qos=qos_profile_sensor_data)
+    wait_until(lambda: g.info_pub.get_subscription_count() >= 1, 5.0, "camera_info subscription")
+    run_frames(g, frames[:3])
+    assert len(wait_odom(g, 2)) == 2 and g.counter("camera_model_builds") == 1
+
+
+def test_intrinsics_from_parameters_and_waiting_without_any(make_graph, frames):
+    g = make_graph({"fx": 250.0, "fy": 250.0, "cx": 160.0, "cy": 120.0})
+    run_frames(g, frames[:3], with_info=False)
+    assert len(wait_odom(g, 2)) == 2
+    g2 = make_graph()
+    run_frames(g2, frames[:3], with_info=False)
+    assert g2.counter("no_intrinsics") == 3 and g2.odom_copy() == []
+
+
+def test_parameter_changes_are_validated(make_graph):
+    from rclpy.parameter import Parameter
+
+    g = make_graph()
+    results = g.node.set_parameters(
+        [
+            Parameter("max_gap_s", value=-1.0),
+            Parameter("checkpoint", value="/other.pt"),
+            Parameter("fixed_speed_mps", value="fast"),
+            Parameter("max_gap_s", value=2.5),
+        ]
+    )
+    assert [r.successful for r in results] == [False, False, False, True]
+    assert all(r.reason for r in results[:3])
+    assert g.node._session.config.max_gap_ns == 2_500_000_000
+    g2 = make_graph({"scale_source": "fixed", "fixed_step_m": 0.2})
+    bad = g2.node.set_parameters([Parameter("fixed_step_m", value=0.0)])[0]  # would leave fixed without a value
+    assert not bad.successful and "exactly one" in bad.reason
+    assert g2.node._scale.fixed_step_m == 0.2
+
+
+@pytest.mark.parametrize(
+    "params, fragment",
+    [({"device": "tpu"}, "device"), ({"matcher": "pwc"}, "matcher"), ({"num_threads": 0}, "num_threads"),
+     ({"camera_to_base": [1.0, 2.0]}, "camera_to_base"), ({"checkpoint": "/nonexistent/model.pt"}, "/nonexistent/model.pt")],
+)
+def test_invalid_startup_parameters_raise_a_startup_error(checkpoint, params, fragment):
+    from rclpy.parameter import Parameter
+
+    from tartanvo_ros.node import StartupError, TartanVONode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=next(_DOMAINS))
+    try:
+        overrides = [Parameter(k, value=v) for k, v in {"checkpoint": checkpoint, **params}.items()]
+        with pytest.raises(StartupError, match=fragment):
+            TartanVONode(context=ctx, parameter_overrides=overrides)
+    finally:
+        ctx.try_shutdown()
+
+
+def test_reset_service_restarts_at_identity(make_graph, frames):
+    from std_srvs.srv import Trigger
+
+    g = make_graph()
+    run_frames(g, frames[:4])
+    before = wait_odom(g, 3)[-1]
+    assert np.linalg.norm([before.pose.pose.position.x, before.pose.pose.position.y, before.pose.pose.position.z]) > 1.5
+    client = g.io.create_client(Trigger, "/tartanvo_node/reset")
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    wait_until(future.done, 5.0, "the reset response")
+    assert future.result().success
+    run_frames(g, frames[4:6], start=4, received_before=4)
+    after = wait_odom(g, 4)[-1]
+    p = after.pose.pose.position
+    assert np.linalg.norm([p.x, p.y, p.z]) == pytest.approx(1.0, abs=1e-6)  # one unit step from identity
+    one_step = np.asarray(after.pose.covariance).reshape(6, 6)
+    assert np.trace(one_step) < np.trace(np.asarray(before.pose.covariance).reshape(6, 6))
+    assert g.counter("resets") == 1
+
+
+def test_diagnostics_content(make_graph, frames, checkpoint):
+    g = make_graph()
+    run_frames(g, frames[:3])
+    wait_until(lambda: any(_kv(d).get("odometry_published") == "2" for d in g.diags), 5.0, "diagnostics after 3 frames")
+    last = [d for d in g.diags if _kv(d).get("odometry_published") == "2"][-1]
+    kv = _kv(last)
+    assert kv["model_checkpoint"] == checkpoint and kv["model_matcher"] == "dis"
+    assert kv["model_trained_on"] == "random init (test)" and kv["model_device"] == "cpu"
+    assert kv["frames_received"] == "3" and kv["frames_processed"] == "3" and kv["dropped_total"] == "0"
+    assert float(kv["input_rate_hz"]) > 0 and float(kv["output_rate_hz"]) > 0 and float(kv["inference_ms_mean"]) > 0
+    assert last.status[0].name == "tartanvo_node: visual odometry"
+
+
+def _kv(diag: Any) -> Dict[str, str]:
+    return {v.key: v.value for s in diag.status for v in s.values}
+
+
+def test_flood_at_100_hz_drops_stale_frames_and_processes_the_newest(make_graph, frames):
+    g = make_graph({"qos_reliability": "reliable", "qos_depth": 10})
+    wait_until(lambda: g.info_pub.get_subscription_count() >= 1, 5.0, "camera_info subscription")
+    g.info_pub.publish(camera_info_msg())
+    wait_until(lambda: g.counter("camera_model_builds") == 1, 5.0, "CameraInfo")
+    n = 100
+    max_pending = 0
+    for i in range(n):
+        g.send(frames[i % len(frames)], T0_NS + i * 10_000_000, with_info=False)
+        max_pending = max(max_pending, g.node._slot.pending)
+        time.sleep(0.01)
+    wait_until(lambda: g.counter("received") == n, 10.0, "all flood images")
+    g.settle()
+    stale, processed = g.counter("stale"), g.counter("processed")
+    assert max_pending <= 1
+    assert stale > n / 3 and processed + stale == n
+    odom = wait_odom(g, processed - 1)
+    assert len(odom) == processed - 1
+    assert stamp_of(odom[-1]) == T0_NS + (n - 1) * 10_000_000  # the newest frame was processed
+    assert all(stamp_of(a) < stamp_of(b) for a, b in zip(odom, odom[1:]))
+
+
+# ---- bad input ------------------------------------------------------------------------------------------------------
+def test_unsupported_encoding_is_dropped_and_the_stream_continues(make_graph, frames):
+    g = make_graph()
+    run_frames(g, frames[:2])
+    g.info_pub.publish(camera_info_msg())
+    msg = image_msg(frames[2], T0_NS + 2 * DT_NS)
+    msg.encoding = "32FC1"
+    g.image_pub.publish(msg)
+    wait_until(lambda: g.counter("unsupported_encoding") == 1, 5.0, "the unsupported-encoding drop")
+    run_frames(g, frames[3:4], start=3, received_before=3)
+    odom = wait_odom(g, 2)
+    assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 3 * DT_NS]
+
+
+def test_image_and_camera_info_size_mismatch(make_graph, frames):
+    g = make_graph()
+    small = np.ascontiguousarray(frames[0][:120, :160])
+    run_frames(g, [small, small])
+    assert g.counter("size_mismatch") == 2 and g.odom_copy() == []
+
+
+@pytest.mark.parametrize("field, value", [("k", [0.0] * 9), ("k", [float("nan")] + [0.0] * 8), ("p", [float("inf")] * 12)])
+def test_invalid_camera_info_is_rejected(make_graph, frames, field, value):
+    g = make_graph()
+    bad = camera_info_msg()
+    setattr(bad, field, value)
+    g.info_pub.publish(bad)
+    wait_until(lambda: g.counter("bad_camera_info") >= 1, 5.0, "the CameraInfo rejection")
+    run_frames(g, frames[:2], with_info=False)
+    assert g.counter("no_intrinsics") == 2 and g.odom_copy() == []
+    run_frames(g, frames[2:4], start=2, received_before=2)  # valid CameraInfo from now on
+    assert len(wait_odom(g, 1)) == 1
+
+
+def test_repeated_and_backwards_stamps_do_not_corrupt_the_trajectory(make_graph, frames):
+    g = make_graph()
+    run_frames(g, frames[:2])
+    g.send_and_wait(frames[2], T0_NS + DT_NS, 3)  # repeated
+    g.send_and_wait(frames[2], T0_NS, 4)  # backwards
+    assert g.counter("bad_stamp") == 2
+    g.send_and_wait(frames[2], T0_NS + 2 * DT_NS, 5)
+    odom = wait_odom(g, 2)
+    assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 2 * DT_NS]
+    for m in odom:
+        assert_finite_odometry(m)
+
+
+def test_long_gap_restarts_pairing(make_graph, frames):
+    g = make_graph({"max_gap_s": 0.5})
+    run_frames(g, frames[:2])
+    g.send_and_wait(frames[2], T0_NS + 20 * DT_NS, 3)  # 1.9 s later
+    g.send_and_wait(frames[3], T0_NS + 21 * DT_NS, 4)
+    odom = wait_odom(g, 2)
+    assert g.counter("gap_restarts") == 1
+    assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 21 * DT_NS]
+
+
+def test_model_failure_and_non_finite_output_publish_nothing(make_graph, frames):
+    import torch
+
+    g = make_graph()
+    run_frames(g, frames[:2])
+    model = g.node._session.model
+    original = model.forward_features
+    calls = {"n": 0}
+
+    def failing(*args):
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise RuntimeError("simulated CUDA out of memory")
+        flow, pose = original(*args)
+        return flow, torch.full_like(pose, float("nan"))
+
+    model.forward_features = failing
+    run_frames(g, frames[2:5], start=2, received_before=2)
+    assert g.counter("model_failure") == 2  # the exception, then the NaN pose (the frame after the restart pairs nothing)
+    model.forward_features = original
+    run_frames(g, frames[5:6], start=5, received_before=5)
+    odom = wait_odom(g, 2)
+    assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 5 * DT_NS]
+    for m in odom:
+        assert_finite_odometry(m)
+
+
+def test_scale_topic_bad_and_missing_values(make_graph, frames):
+    from std_msgs.msg import Float32
+
+    g = make_graph({"scale_source": "topic", "scale_timeout_s": 30.0})
+    wait_until(lambda: g.scale_pub.get_subscription_count() >= 1, 5.0, "scale subscription")
+    run_frames(g, frames[:2])
+    assert g.counter("no_scale") == 1 and g.odom_copy() == []
+    g.scale_pub.publish(Float32(data=float("nan")))
+    wait_until(lambda: g.counter("bad_scale") == 1, 5.0, "the bad scale")
+    g.scale_pub.publish(Float32(data=0.25))
+    wait_until(lambda: g.node._scale._topic is not None, 5.0, "the good scale")
+    run_frames(g, frames[2:3], start=2, received_before=2)
+    odom = wait_odom(g, 1)
+    p = odom[0].pose.pose.position
+    assert np.linalg.norm([p.x, p.y, p.z]) == pytest.approx(0.25, abs=1e-6)
+
+
+# ---- frame conventions of the node (stubbed network output) --------------------------------------------------------------
+def _stub_motion(T_prev_curr: np.ndarray) -> Any:
+    from tartanvo_ros.pipeline import MotionEstimate
+
+    return MotionEstimate(T_prev_curr, 0.2, 10.0, 0.5, 0.1, 1.0)
+
+
+@pytest.mark.parametrize("motion", ["forward", "yaw_left"])
+def test_optical_motion_maps_to_rep103_base_link(make_graph, frames, motion):
+    from tartanvo_ros.geometry import make_transform, matrix_from_rotvec
+
+    g = make_graph({"scale_source": "fixed", "fixed_step_m": 0.5})
+    if motion == "forward":
+        T = make_transform(np.eye(3), [0.0, 0.0, 1.0])  # optical +z, unit length
+    else:
+        T = make_transform(matrix_from_rotvec([0.0, -0.1, 0.0]), [0.0, 0.0, 1.0])  # about optical -y = base +z
+    real = g.node._session.process
+    g.node._session.process = lambda bgr, stamp, k: None if real(bgr, stamp, k) is None else _stub_motion(T)
+    run_frames(g, frames[:3])
+    odom = wait_odom(g, 2)
+    last = odom[-1]
+    q, tw = last.pose.pose.orientation, last.twist.twist
+    yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+    if motion == "forward":
+        assert last.pose.pose.position.x == pytest.approx(1.0) and abs(last.pose.pose.position.y) < 1e-9
+        assert tw.linear.x == pytest.approx(5.0) and abs(yaw) < 1e-9  # 0.5 m per 0.1 s
+    else:
+        assert yaw == pytest.approx(0.2) and tw.angular.z == pytest.approx(1.0)
+        assert last.pose.pose.position.y > 0  # the second step goes forward along the yawed (left) heading
