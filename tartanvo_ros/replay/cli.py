@@ -1,0 +1,281 @@
+"""``tartanvo-replay``: replay recordings through the TartanVO pipeline and score them; ``score`` mode for trajectories.
+
+Usage::
+
+    tartanvo-replay INPUT [INPUT ...] --out DIR [options]     one recording -> DIR; several -> DIR/<name>/ + comparison.md
+    tartanvo-replay batch INPUT [INPUT ...] --out DIR          the same, always with a comparison table
+    tartanvo-replay INPUT --list                               topics and types of a recording
+    tartanvo-replay score EST [EST ...] --gt GT --out DIR [--names A B ...] [--recording NAME]
+
+Errors print one line (``tartanvo-replay: error: ...``) and exit with the code of their class
+(:mod:`tartanvo_ros.replay.errors`); 12 for a checkpoint problem.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Optional
+
+from tartanvo_ros.errors import TartanVOError
+from tartanvo_ros.evaluation.report import MIN_POSES, Result
+from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
+from tartanvo_ros.replay.errors import NoOverlapError, ReplayError
+from tartanvo_ros.replay.harness import (
+    GroundTruthOptions,
+    Runner,
+    TopicChoice,
+    list_topics,
+    load_ground_truth,
+    offline_runner,
+    replay,
+)
+from tartanvo_ros.replay.results import staged_dir, write_failure
+from tartanvo_ros.replay.scoring import ASSOCIATION_MODES, AssociationConfig
+from tartanvo_ros.replay.trajectories import apply_offset, parse_offset, read_trajectory_file
+
+PROG = "tartanvo-replay"
+CHECKPOINT_EXIT_CODE = 12
+
+
+class ProgressBar:
+    """``name [#####.....] 120/600 frames, 14.2 fps`` on stderr, redrawn in place at most 10 times a second."""
+
+    def __init__(self, name: str, enabled: bool) -> None:
+        self.name = name
+        self.enabled = enabled
+        self.start = time.perf_counter()
+        self.last = 0.0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.perf_counter()
+        if not self.enabled or (now - self.last < 0.1 and done < total):
+            return
+        self.last = now
+        width = 30
+        filled = int(width * done / total) if total > 0 else width
+        fps = done / (now - self.start) if now > self.start else 0.0
+        sys.stderr.write(f"\r{self.name} [{'#' * filled}{'.' * (width - filled)}] {done}/{total} frames, {fps:.1f} fps")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _association_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--association", choices=ASSOCIATION_MODES, default="interpolate",
+                   help="interpolate ground truth at estimate stamps (default) or take the nearest stamp")
+    p.add_argument("--t-max-diff", type=float, default=0.01, metavar="S",
+                   help="nearest association: largest stamp difference, s (default 0.01, as evo)")
+    p.add_argument("--max-gap", type=float, default=0.1, metavar="S",
+                   help="interpolation: longest ground-truth gap interpolated across, s (default 0.1)")
+    p.add_argument("--min-poses", type=int, default=MIN_POSES,
+                   help=f"comparison tables: fewer associated poses is a failure (default {MIN_POSES})")
+
+
+def _gt_args(p: argparse.ArgumentParser, required: bool) -> None:
+    p.add_argument("--gt", type=Path, required=required,
+                   help="ground truth: TUM, KITTI, EuRoC csv, a bag (topic auto-detected) or a EuRoC folder")
+    p.add_argument("--gt-topic", help="ground-truth topic (TransformStamped, PoseStamped, Odometry, PointStamped)")
+    p.add_argument("--gt-offset", type=float, nargs=7, metavar=("X", "Y", "Z", "QX", "QY", "QZ", "QW"),
+                   help="camera pose in the ground-truth body frame (T_G_C; m, quat_xyzw): T_W_C = T_W_G T_G_C")
+    p.add_argument("--gt-times", type=Path, help="times file of a KITTI ground truth")
+    p.add_argument("--gt-rate-hz", type=float, help="frame rate of a KITTI ground truth without times file")
+
+
+def replay_parser(prog: str = PROG) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description="Replay recordings through the TartanVO pipeline and score them.")
+    p.add_argument("inputs", nargs="+", type=Path, metavar="INPUT",
+                   help="ROS 2 bag (folder, .mcap, .db3), ROS 1 .bag, or EuRoC ASL folder")
+    p.add_argument("--out", type=Path, help="results folder (replaced atomically)")
+    p.add_argument("--list", action="store_true", help="print the topics and types of each input and exit")
+    _gt_args(p, required=False)
+    p.add_argument("--image-topic", help="image topic (default: auto-detected)")
+    p.add_argument("--camera-info-topic", help="camera_info topic (default: next to the image topic)")
+    p.add_argument("--rectified", choices=("auto", "true", "false"), default="auto",
+                   help="images already rectified? auto: from the topic name (image_rect*)")
+    p.add_argument("--checkpoint", type=Path, help="model file, official or ours (default: the bundled model)")
+    p.add_argument("--matcher", choices=("network", "dis"), help="matching stage (default: the checkpoint's)")
+    p.add_argument("--motion", choices=("network", "refined", "essential"), default="network",
+                   help="pose source: the network (as the node), epipolar-refined, or the essential-matrix baseline")
+    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:N)")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    p.add_argument("--scale-m", type=float, default=1.0,
+                   help="metres per frame step (default 1: unit steps, scale unknown; Sim(3)/oracle metrics apply)")
+    p.add_argument("--live", action="store_true", help="run through a spawned tartanvo_node over ROS 2")
+    p.add_argument("--rate", type=float, default=0.0,
+                   help="live: publish at recording time x RATE (1 = real time); 0 = lockstep, nothing dropped")
+    p.add_argument("--max-frames", type=int, help="replay at most this many frames")
+    p.add_argument("--name", help="system name in comparison tables (default from the checkpoint and mode)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _association_args(p)
+    return p
+
+
+def score_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"{PROG} score", description="Score trajectories against ground truth.")
+    p.add_argument("estimates", nargs="+", type=Path, metavar="EST",
+                   help="TUM, KITTI (with --times or --rate-hz), EuRoC csv, or a bag with an Odometry/PoseStamped topic")
+    p.add_argument("--out", type=Path, required=True, help="results folder (recordings accumulate; comparison.md rebuilt)")
+    p.add_argument("--names", nargs="+", help="system names, one per estimate (default: file names)")
+    p.add_argument("--recording", help="recording name (default: the ground truth's name)")
+    p.add_argument("--times", type=Path, help="times file of KITTI estimates")
+    p.add_argument("--rate-hz", type=float, help="frame rate of KITTI estimates without times file")
+    p.add_argument("--est-topic", help="pose topic of bag estimates (default: the only pose topic)")
+    _gt_args(p, required=True)
+    _association_args(p)
+    return p
+
+
+def _association(args: argparse.Namespace) -> AssociationConfig:
+    return AssociationConfig(args.association, int(round(args.t_max_diff * 1e9)), int(round(args.max_gap * 1e9)))
+
+
+def _gt_options(args: argparse.Namespace) -> GroundTruthOptions:
+    offset = parse_offset(args.gt_offset) if args.gt_offset else None
+    return GroundTruthOptions(args.gt, args.gt_times, args.gt_rate_hz, offset)
+
+
+def _make_runner(args: argparse.Namespace) -> tuple[Runner, dict[str, Any], str]:
+    """The offline or live runner, its description and the default system name."""
+    from tartanvo_ros.checkpoint import default_checkpoint_path, load_checkpoint
+
+    checkpoint = args.checkpoint or default_checkpoint_path()
+    if args.checkpoint is None and not checkpoint.exists():
+        raise TartanVOError(f"the bundled default model is missing: {checkpoint}; pass --checkpoint FILE")
+    name = args.name or f"tartanvo-{Path(checkpoint).stem}" + ("" if args.motion == "network" else f"-{args.motion}")
+    if args.live:
+        from tartanvo_ros.replay.live import LiveConfig, run_live
+
+        if args.motion != "network" or args.scale_m != 1.0 or args.device != "cpu":
+            raise ReplayError("--live runs the node as configured by default: --motion network, --scale-m 1, --device cpu")
+        config = LiveConfig(Path(checkpoint).resolve(), args.matcher or "", args.threads, args.rate)
+        details = {"mode": f"live (tartanvo_node, {'lockstep' if args.rate <= 0 else f'rate x{args.rate:g}'})"}
+
+        def live(frames: Any, max_frames: Optional[int], progress: Any) -> Any:
+            return run_live(frames, config, max_frames=max_frames, progress=progress)
+
+        return live, {**details, "checkpoint": str(checkpoint)}, name
+    import torch
+
+    from tartanvo_ros.pipeline import PipelineConfig, VOSession
+    from tartanvo_ros.replay.offline import PipelineMotion
+
+    torch.set_num_threads(args.threads)
+    model = load_checkpoint(checkpoint, device=args.device, matcher=args.matcher)
+    session = VOSession(model, PipelineConfig(device=args.device, motion=args.motion))
+    meta = model.metadata
+    details = {
+        "mode": "offline (in-process pipeline)",
+        "checkpoint": f"{checkpoint} (matcher {meta.matcher}, trained on {meta.trained_on})",
+        "motion": args.motion,
+        "scale": "unit steps (unknown scale)" if args.scale_m == 1.0 else f"{args.scale_m:g} m per frame",
+    }
+    return offline_runner(PipelineMotion(session), args.scale_m), details, name
+
+
+def _unique_names(inputs: Sequence[Path]) -> list[str]:
+    names: list[str] = []
+    for path in inputs:
+        base = (path.stem if path.is_file() else path.name) or "recording"
+        name, n = base, 2
+        while name in names:
+            name, n = f"{base}_{n}", n + 1
+        names.append(name)
+    return names
+
+
+def run_replay(args: argparse.Namespace, batch: bool) -> int:
+    if args.list:
+        for path in args.inputs:
+            print(f"{path}:\n{list_topics(path)}")
+        return 0
+    if args.out is None:
+        raise ReplayError("--out DIR is required (or --list)")
+    runner, details, system = _make_runner(args)
+    rectified = None if args.rectified == "auto" else args.rectified == "true"
+    choice = TopicChoice(args.image_topic, args.camera_info_topic, args.gt_topic, rectified)
+    common = dict(choice=choice, gt=_gt_options(args), association=_association(args), max_frames=args.max_frames)
+    if not batch and len(args.inputs) == 1:
+        bar = ProgressBar(args.inputs[0].name, not args.quiet)
+        metrics = replay(args.inputs[0], args.out, runner, progress=bar, run_details=details, **common)
+        _print_headline(args.out, metrics)
+        return 0
+    results: dict[str, dict[str, Result]] = {}
+    failures: list[ReplayError] = []
+    for path, rec in zip(args.inputs, _unique_names(args.inputs)):
+        bar = ProgressBar(rec, not args.quiet)
+        try:
+            metrics = replay(path, args.out / rec, runner, progress=bar, run_details=details, **common)
+        except ReplayError as exc:
+            failures.append(exc)
+            sys.stderr.write(f"{PROG}: {rec}: {_one_line(exc)}\n")
+            with staged_dir(args.out / rec) as stage:
+                write_failure(stage, _one_line(exc), {"input": str(path)})
+            results[rec] = {system: _one_line(exc)}
+            continue
+        results[rec] = {system: metrics}
+        _print_headline(args.out / rec, metrics)
+    write_comparison(args.out, results, min_poses=args.min_poses)
+    print(f"comparison: {args.out / 'comparison.md'}")
+    if len(failures) == len(args.inputs):
+        raise failures[-1]
+    return 0
+
+
+def _print_headline(out: Path, metrics: dict[str, Any]) -> None:
+    ate = metrics.get("ate_sim3_rmse_m")
+    text = f"ATE (Sim3) {ate:.4f} m, " if isinstance(ate, float) else ""
+    print(f"{out}: {text}{metrics['frames_tracked']}/{metrics['frames_total']} frames tracked in {metrics['runtime_s']:.2f} s")
+
+
+def run_score(args: argparse.Namespace) -> int:
+    names = args.names or [p.stem for p in args.estimates]
+    if len(names) != len(args.estimates):
+        raise ReplayError(f"--names has {len(names)} names for {len(args.estimates)} estimates")
+    if len(set(names)) != len(names):
+        raise ReplayError(f"system names must be unique, got {names}")
+    options = _gt_options(args)
+    gt = load_ground_truth(args.gt, args.gt_topic, options)
+    if options.offset is not None:
+        gt = apply_offset(gt, options.offset)
+    recording = check_name(args.recording or (args.gt.stem if args.gt.is_file() else args.gt.name), "recording")
+    estimates = [
+        (check_name(name, "system"), read_trajectory_file(path, topic=args.est_topic, times=args.times, rate_hz=args.rate_hz))
+        for name, path in zip(names, args.estimates)
+    ]
+    args.out.mkdir(parents=True, exist_ok=True)
+    results = score_recording(args.out, recording, estimates, gt, association=_association(args))
+    for system, result in results.items():
+        line = f"x ({result})" if isinstance(result, str) else f"ATE (Sim3) {result['ate_sim3_rmse_m']:.4f} m"
+        print(f"{recording}/{system}: {line}")
+    write_comparison(args.out, collect_results(args.out), min_poses=args.min_poses)
+    print(f"comparison: {args.out / 'comparison.md'}")
+    if all(isinstance(r, str) for r in results.values()):
+        raise NoOverlapError("no estimate could be scored: " + "; ".join(f"{s}: {r}" for s, r in results.items()))
+    return 0
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point; returns the exit code (0 success, the error class's code otherwise)."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if args_list[:1] == ["score"]:
+            return run_score(score_parser().parse_args(args_list[1:]))
+        if args_list[:1] == ["batch"]:
+            return run_replay(replay_parser(f"{PROG} batch").parse_args(args_list[1:]), batch=True)
+        return run_replay(replay_parser().parse_args(args_list), batch=False)
+    except ReplayError as exc:
+        sys.stderr.write(f"{PROG}: error: {_one_line(exc)}\n")
+        return exc.EXIT_CODE
+    except TartanVOError as exc:
+        sys.stderr.write(f"{PROG}: error: {_one_line(exc)}\n")
+        return CHECKPOINT_EXIT_CODE
+    except KeyboardInterrupt:
+        sys.stderr.write(f"{PROG}: interrupted\n")
+        return 130

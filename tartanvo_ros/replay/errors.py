@@ -1,0 +1,68 @@
+"""Errors of the replay harness: each names the file, topic or time range at fault.
+
+The CLI turns every :class:`ReplayError` into a one-line message and the exit code of its class
+(``EXIT_CODE``), so scripts can tell a bad recording from a missing ground truth.
+"""
+from __future__ import annotations
+
+from tartanvo_ros.errors import TartanVOError
+
+
+class ReplayError(TartanVOError):
+    """Base class of the replay harness's errors."""
+
+    EXIT_CODE = 2
+
+
+class RecordingError(ReplayError):
+    """The input cannot be read: missing, not a bag or EuRoC folder, truncated or corrupt."""
+
+    EXIT_CODE = 3
+
+
+class NotEuRoCError(RecordingError):
+    """A folder that is neither a ROS 2 bag nor a EuRoC ASL folder (``mav0/cam0/data.csv`` missing)."""
+
+    EXIT_CODE = 4
+
+
+class TopicError(ReplayError):
+    """A needed topic is missing or has the wrong message type; the message lists the topics that exist."""
+
+    EXIT_CODE = 5
+
+
+class GroundTruthError(ReplayError):
+    """Ground truth is missing, unreadable or unusable (e.g. an unsupported message type)."""
+
+    EXIT_CODE = 6
+
+
+class NoOverlapError(GroundTruthError):
+    """The estimate and the ground truth share too few stamps (no time overlap within the tolerance)."""
+
+    EXIT_CODE = 7
+
+
+class TrajectoryFileError(ReplayError):
+    """An estimate file (TUM, KITTI, EuRoC csv, bag topic) for score mode cannot be read."""
+
+    EXIT_CODE = 8
+
+
+class OutputError(ReplayError):
+    """The results folder cannot be written (or would replace a folder that is not a results folder)."""
+
+    EXIT_CODE = 9
+
+
+class LiveModeError(ReplayError):
+    """Live mode failed: the node did not start, did not match, or stopped answering."""
+
+    EXIT_CODE = 10
+
+
+class NoFramesError(ReplayError):
+    """The recording yielded no usable image frame (all missing, undecodable or filtered out)."""
+
+    EXIT_CODE = 11

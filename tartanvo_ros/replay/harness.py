@@ -1,0 +1,221 @@
+"""Replay one recording: find its topics and ground truth, run the pipeline (offline or live), score, write results."""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import numpy.typing as npt
+
+from tartanvo_ros.evaluation.io import read_euroc_groundtruth, write_json, write_tum
+from tartanvo_ros.evaluation.report import summary_markdown
+from tartanvo_ros.replay.errors import GroundTruthError, TopicError, TrajectoryFileError
+from tartanvo_ros.replay.offline import MotionSource, Progress, RunResult, run_offline
+from tartanvo_ros.replay.recording import (
+    CAMERA_INFO_TYPE,
+    GROUND_TRUTH_TOPICS,
+    IMAGE_TOPICS,
+    IMAGE_TYPE,
+    BagRecording,
+    EuRoCRecording,
+    RawFrame,
+    camera_info_topic_for,
+    format_topics,
+    is_bag,
+    open_recording,
+    pick_topic,
+)
+from tartanvo_ros.replay.results import details_markdown, staged_dir, write_odometry_bag, write_scored
+from tartanvo_ros.replay.scoring import AssociationConfig, score
+from tartanvo_ros.replay.trajectories import (
+    PoseSeries,
+    apply_offset,
+    bag_trajectory_topic,
+    read_trajectory_file,
+    series_from_bag_topic,
+)
+
+FloatArray = npt.NDArray[np.float64]
+Runner = Callable[[Iterator[RawFrame], Optional[int], Optional[Progress]], RunResult]
+"""Runs frames (offline or live) and returns the node-style result: (frames, max_frames, progress)."""
+
+
+@dataclass(frozen=True)
+class TopicChoice:
+    """Topic overrides (None = auto-detect) and whether images are already rectified (None = from the name)."""
+
+    image: Optional[str] = None
+    camera_info: Optional[str] = None
+    ground_truth: Optional[str] = None
+    rectified: Optional[bool] = None
+
+
+@dataclass(frozen=True)
+class GroundTruthOptions:
+    """A separate ground-truth file (else the recording's own), its KITTI stamps, and the body->camera offset."""
+
+    path: Optional[Path] = None
+    times: Optional[Path] = None
+    rate_hz: Optional[float] = None
+    offset: Optional[FloatArray] = None
+    """``T_G_C``: camera in the ground-truth body frame; None = identity (EuRoC csv: ``T_BS`` of cam0)."""
+
+
+@dataclass
+class Inputs:
+    """What was found in a recording: frames to replay, the ground truth (camera poses) and a description."""
+
+    recording: BagRecording | EuRoCRecording
+    frames: Iterator[RawFrame]
+    frame_count: int
+    ground_truth: Optional[PoseSeries]
+    details: dict[str, Any] = field(default_factory=dict)
+
+
+def list_topics(path: Path) -> str:
+    """One line per topic: ``name  type  count`` (what ``--list`` prints)."""
+    with open_recording(path) as recording:
+        topics = recording.topics()
+    width = max((len(t.name) for t in topics), default=0)
+    return "\n".join(f"{t.name:<{width}}  {t.msgtype}  {t.count if t.count >= 0 else '-'}" for t in topics)
+
+
+def _bag_frames(bag: BagRecording, choice: TopicChoice) -> tuple[Iterator[RawFrame], int, dict[str, Any]]:
+    topics = bag.topics()
+    image = pick_topic(topics, choice.image, IMAGE_TOPICS, (IMAGE_TYPE,), "image")
+    if image is None:
+        raise TopicError(f"{bag.path}: no image topic found (tried {list(IMAGE_TOPICS)}); topics: {format_topics(topics)}")
+    info_name = choice.camera_info or camera_info_topic_for(image.name)
+    info = pick_topic(topics, info_name, (), (CAMERA_INFO_TYPE,), "camera_info")
+    details = {"image topic": image.name, "camera_info topic": info_name}
+    return bag.frames(image, info, choice.rectified), image.count, details
+
+
+def _ground_truth(
+    recording: BagRecording | EuRoCRecording, choice: TopicChoice, options: GroundTruthOptions
+) -> Optional[PoseSeries]:
+    """Ground truth as camera poses: the separate file if given, else the recording's (None if it has none)."""
+    offset = options.offset
+    if options.path is not None:
+        series = load_ground_truth(options.path, choice.ground_truth, options)
+    elif isinstance(recording, EuRoCRecording):
+        if not recording.groundtruth_csv.is_file():
+            return None
+        try:
+            body = read_euroc_groundtruth(recording.groundtruth_csv)
+        except (OSError, ValueError) as exc:
+            raise GroundTruthError(f"cannot read {recording.groundtruth_csv}: {exc}") from None
+        series = PoseSeries(body, "state_groundtruth_estimate0 @ cam0 T_BS")
+        offset = recording.T_B_C if offset is None else offset
+    else:
+        if choice.ground_truth is None and not any(t.name in GROUND_TRUTH_TOPICS for t in recording.topics()):
+            return None
+        name, msgtype = bag_trajectory_topic(recording, choice.ground_truth, GROUND_TRUTH_TOPICS, "ground truth")
+        series = series_from_bag_topic(recording, name, msgtype)
+    return series if offset is None else apply_offset(series, offset)
+
+
+def load_ground_truth(path: Path, topic: Optional[str], options: GroundTruthOptions) -> PoseSeries:
+    """Ground truth from a file (TUM, KITTI, EuRoC csv), a bag (topic auto-detected) or a EuRoC folder (no offset)."""
+    if path.is_dir() and not is_bag(path):
+        with open_recording(path) as recording:
+            series = _ground_truth(recording, TopicChoice(ground_truth=topic), GroundTruthOptions(offset=np.eye(4)))
+        if series is None:
+            raise GroundTruthError(f"{path} holds no ground truth")
+        return series
+    if is_bag(path):
+        with BagRecording(path) as bag:
+            name, msgtype = bag_trajectory_topic(bag, topic, GROUND_TRUTH_TOPICS, "ground truth")
+            return series_from_bag_topic(bag, name, msgtype)
+    try:
+        return read_trajectory_file(path, times=options.times, rate_hz=options.rate_hz, what="ground truth")
+    except TrajectoryFileError as exc:
+        raise GroundTruthError(str(exc)) from None
+
+
+def open_inputs(path: Path, choice: TopicChoice, gt: GroundTruthOptions) -> Inputs:
+    """Open ``path`` and resolve its image stream and ground truth (the caller closes ``inputs.recording``)."""
+    recording = open_recording(path)
+    try:
+        if isinstance(recording, EuRoCRecording):
+            frames: Iterator[RawFrame] = recording.frames()
+            count = len(recording.images)
+            details: dict[str, Any] = {"image topic": "mav0/cam0 (EuRoC folder)", "calibration": "cam0/sensor.yaml"}
+        else:
+            frames, count, details = _bag_frames(recording, choice)
+        series = _ground_truth(recording, choice, gt)
+    except BaseException:
+        recording.close()
+        raise
+    details["ground truth"] = series.source if series is not None else "none"
+    if series is not None and series.position_only:
+        details["ground truth"] += " (positions only: translation metrics only)"
+    return Inputs(recording, frames, count, series, details)
+
+
+def replay(
+    path: Path,
+    out: Path,
+    runner: Runner,
+    *,
+    choice: TopicChoice = TopicChoice(),
+    gt: GroundTruthOptions = GroundTruthOptions(),
+    association: AssociationConfig = AssociationConfig(),
+    max_frames: Optional[int] = None,
+    progress: Optional[Callable[[int, int], None]] = None,
+    run_details: Optional[dict[str, Any]] = None,
+) -> dict[str, Any]:
+    """Replay ``path`` with ``runner`` and write the results folder ``out``; returns the metrics written."""
+    inputs = open_inputs(path, choice, gt)
+    total = inputs.frame_count if max_frames is None else min(max_frames, inputs.frame_count)
+    tick: Optional[Progress] = None if progress is None else (lambda n: progress(n, total))
+    with inputs.recording:
+        result = runner(inputs.frames, max_frames, tick)
+    estimate = result.camera_trajectory()
+    details = {"input": str(path), **inputs.details, **(run_details or {})}
+    details["messages skipped"] = inputs.recording.skipped.describe()
+    details["frames rejected by the pipeline"] = result.frames_rejected
+    details["frames dropped (live)"] = result.dropped_frames
+    extra = {
+        "runtime_s": result.runtime_s,
+        "fps": result.frames_total / result.runtime_s if result.runtime_s > 0 else None,
+        "messages_skipped": inputs.recording.skipped.total,
+        "frames_rejected": result.frames_rejected,
+        "frames_dropped": result.dropped_frames,
+    }
+    title = f"{inputs.recording.name}: TartanVO replay"
+    with staged_dir(out) as stage:
+        if inputs.ground_truth is None:
+            return _write_unscored(stage, estimate, result, title, details, extra)
+        span = (int(result.stamps_ns[0]), int(result.stamps_ns[-1]))
+        scored = score(
+            estimate, inputs.ground_truth, config=association, frames_total=result.frames_total, recording_span_ns=span
+        )
+        details["association"] = association.describe()
+        return write_scored(
+            stage, scored, full_estimate=estimate, title=title, details=details, extra_metrics=extra, T_base_cam=result.T_base_cam
+        )
+
+
+def _write_unscored(
+    out: Path, estimate: Any, result: RunResult, title: str, details: dict[str, Any], extra: dict[str, Any]
+) -> dict[str, Any]:
+    """Results without ground truth: the estimate, counts and runtime (no metrics, no plot)."""
+    metrics = {"frames_total": result.frames_total, "frames_tracked": result.frames_tracked, **extra, "run": details}
+    write_tum(out / "estimate_tum.txt", estimate)
+    write_json(out / "metrics.json", metrics)
+    summary = summary_markdown(metrics, title, ("frames_total", "frames_tracked", "runtime_s", "fps"))
+    (out / "summary.md").write_text(summary + details_markdown(details) + "\nNo ground truth: not scored.\n", encoding="utf-8")
+    write_odometry_bag(out / "bag", estimate, None, None, result.T_base_cam)
+    return metrics
+
+
+def offline_runner(source: MotionSource, scale_m: float = 1.0, T_base_cam: Optional[FloatArray] = None) -> Runner:
+    """A :data:`Runner` feeding frames to ``source`` in-process (see :func:`run_offline`)."""
+
+    def run(frames: Iterator[RawFrame], max_frames: Optional[int], progress: Optional[Progress]) -> RunResult:
+        return run_offline(frames, source, scale_m=scale_m, T_base_cam=T_base_cam, max_frames=max_frames, progress=progress)
+
+    return run

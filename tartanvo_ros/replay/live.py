@@ -1,0 +1,232 @@
+"""Live replay: spawn ``tartanvo_node`` (``python -m tartanvo_ros.node``), publish the recording into the ROS
+graph and record ``/tartanvo/odom``.
+
+The harness publishes the frames it would feed offline (rectified ``bgr8`` images on
+``/tartanvo_replay/image`` with a pinhole CameraInfo of the rectified intrinsics, the node started with
+``rectified_input:=true``), so both modes run the same pixels through the same ``VOSession`` and
+``TrajectoryIntegrator``. Pacing:
+
+- ``rate == 0`` (lockstep, default): each image is published only after the node has handled the
+  previous one (its odometry arrived, or its ``/diagnostics`` counters, published every 50 ms, show it was
+  processed or dropped), so nothing is dropped and the trajectory equals the offline one;
+- ``rate > 0``: images at the recording's time stamps scaled by ``rate`` (1 = real time); frames the node
+  cannot keep up with are dropped by it (load shedding) and reported.
+
+Discovery is awaited by matching counts, not sleeps; the caller's ``ROS_DOMAIN_ID`` and
+``ROS_AUTOMATIC_DISCOVERY_RANGE`` are inherited by the node.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import numpy.typing as npt
+
+from tartanvo_ros.geometry import make_transform, matrix_from_quat_xyzw
+from tartanvo_ros.node_params import DEFAULT_CAMERA_TO_BASE, transform_from_camera_to_base
+from tartanvo_ros.replay.errors import LiveModeError, NoFramesError
+from tartanvo_ros.replay.offline import Progress, RunResult, rectified_input
+from tartanvo_ros.replay.recording import RawFrame
+
+FloatArray = npt.NDArray[np.float64]
+IMAGE_TOPIC = "/tartanvo_replay/image"
+CAMERA_INFO_TOPIC = "/tartanvo_replay/camera_info"
+ODOM_TOPIC = "/tartanvo/odom"
+DIAGNOSTICS_PERIOD_S = 0.05
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """How the node is started and paced: checkpoint, matcher ('' = the file's), threads, rate, timeouts (s)."""
+
+    checkpoint: Path
+    matcher: str = ""
+    num_threads: int = 1
+    rate: float = 0.0
+    startup_timeout_s: float = 120.0
+    frame_timeout_s: float = 30.0
+
+
+def node_command(config: LiveConfig) -> list[str]:
+    """The ``python -m tartanvo_ros.node`` command line with the replay's parameters and remappings."""
+    strings = {
+        "checkpoint": str(config.checkpoint),
+        "matcher": config.matcher,
+        "qos_reliability": "reliable",
+        "rectified_input": "true",
+    }
+    numbers = {"num_threads": config.num_threads, "qos_depth": 10, "diagnostics_period_s": DIAGNOSTICS_PERIOD_S}
+    args = [sys.executable, "-m", "tartanvo_ros.node", "--ros-args"]
+    for name, text in strings.items():  # YAML single-quoted, so 'true' or '' stay strings
+        args += ["-p", f"{name}:='" + text.replace("'", "''") + "'"]
+    for name, number in numbers.items():
+        args += ["-p", f"{name}:={number}"]
+    args += ["-p", "publish_tf:=false", "-p", "use_tf_extrinsic:=false"]
+    return args + ["-r", f"image:={IMAGE_TOPIC}", "-r", f"camera_info:={CAMERA_INFO_TOPIC}"]
+
+
+class _Recorder:
+    """Odometry and node diagnostics as they arrive (executor thread), with a condition to wait on."""
+
+    def __init__(self) -> None:
+        self.cond = threading.Condition()
+        self.odom: dict[int, FloatArray] = {}
+        self.counters: dict[str, int] = {}
+
+    def on_odom(self, msg: Any) -> None:
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        pose = make_transform(matrix_from_quat_xyzw([q.x, q.y, q.z, q.w]), [p.x, p.y, p.z])
+        with self.cond:
+            self.odom[stamp] = pose
+            self.cond.notify_all()
+
+    def on_diagnostics(self, msg: Any) -> None:
+        for status in msg.status:
+            if not status.name.startswith("tartanvo_node"):
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            with self.cond:
+                for key in ("frames_processed", "dropped_total", "camera_model_builds", "dropped_stale"):
+                    if key in values:
+                        self.counters[key] = int(values[key])
+                self.cond.notify_all()
+
+    def handled(self) -> int:
+        """Frames the node processed or dropped (CameraInfo rejections included, as the node counts them)."""
+        return self.counters.get("frames_processed", 0) + self.counters.get("dropped_total", 0)
+
+
+def _wait(recorder: _Recorder, predicate: Any, timeout_s: float, process: subprocess.Popen[bytes], what: str, log: Path) -> None:
+    deadline = time.monotonic() + timeout_s
+    with recorder.cond:
+        while not predicate():
+            if process.poll() is not None:
+                raise LiveModeError(f"tartanvo_node exited with code {process.returncode} while {what}: {_last_line(log)}")
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise LiveModeError(f"timed out after {timeout_s:g} s {what}; node log: {_last_line(log)}")
+            recorder.cond.wait(min(remaining, 0.1))
+
+
+def _last_line(log: Path) -> str:
+    lines = [line for line in log.read_text(errors="replace").splitlines() if line.strip()] if log.exists() else []
+    return lines[-1] if lines else "(no output)"
+
+
+def _camera_info(msg_type: Any, frame: RawFrame, stamp: Any, header_type: Any) -> Any:
+    """Pinhole CameraInfo (no distortion, K = P) of the rectified intrinsics of ``frame``."""
+    k = frame.camera.rectified_intrinsics
+    msg = msg_type()
+    msg.header = header_type(stamp=stamp, frame_id="camera_optical_frame")
+    msg.width, msg.height = k.width, k.height
+    msg.distortion_model = "plumb_bob"
+    msg.d = [0.0] * 5
+    msg.k = [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0]
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    msg.p = [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    return msg
+
+
+def run_live(
+    frames: Iterator[RawFrame], config: LiveConfig, *, max_frames: Optional[int] = None, progress: Optional[Progress] = None
+) -> RunResult:
+    """Replay ``frames`` through a spawned node and return its odometry per frame (see the module docstring)."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import CameraInfo, Image
+    from std_msgs.msg import Header
+
+    from msg_adapters import ns_to_time, numpy_to_image
+    from builtin_interfaces.msg import Time
+
+    log = Path(tempfile.mkstemp(prefix="tartanvo_node_", suffix=".log")[1])
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    recorder = _Recorder()
+    process: Optional[subprocess.Popen[bytes]] = None
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        node = rclpy.create_node("tartanvo_replay", context=context)
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        image_pub = node.create_publisher(Image, IMAGE_TOPIC, qos)
+        info_pub = node.create_publisher(CameraInfo, CAMERA_INFO_TOPIC, qos)
+        node.create_subscription(Odometry, ODOM_TOPIC, recorder.on_odom, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        node.create_subscription(DiagnosticArray, "/diagnostics", recorder.on_diagnostics, qos)
+        executor.add_node(node)
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        with open(log, "wb") as log_file:
+            process = subprocess.Popen(node_command(config), stdout=log_file, stderr=subprocess.STDOUT, env=dict(os.environ))
+        _wait(
+            recorder,
+            lambda: image_pub.get_subscription_count() > 0 and info_pub.get_subscription_count() > 0
+            and bool(recorder.counters) and node.count_publishers(ODOM_TOPIC) > 0,
+            config.startup_timeout_s, process, "waiting for tartanvo_node to start and match", log,
+        )
+        start = time.perf_counter()
+        stamps: list[int] = []
+        first_stamp: Optional[int] = None
+        for frame in frames:
+            if max_frames is not None and len(stamps) >= max_frames:
+                break
+            bgr, _ = rectified_input(frame)
+            stamp = ns_to_time(frame.stamp_ns, Time)
+            if first_stamp is None:
+                first_stamp = frame.stamp_ns
+                info_pub.publish(_camera_info(CameraInfo, frame, stamp, Header))
+                _wait(recorder, lambda: recorder.counters.get("camera_model_builds", 0) > 0, config.frame_timeout_s,
+                      process, "waiting for the node to take the CameraInfo", log)
+            elif config.rate > 0:
+                due = start + (frame.stamp_ns - first_stamp) * 1e-9 / config.rate
+                time.sleep(max(0.0, due - time.perf_counter()))
+            with recorder.cond:
+                handled_before = recorder.handled()
+            image_pub.publish(numpy_to_image(bgr, "bgr8", Image, stamp_ns=frame.stamp_ns, frame_id="camera_optical_frame"))
+            stamps.append(frame.stamp_ns)
+            if config.rate <= 0:
+                _wait(recorder, lambda s=frame.stamp_ns, h=handled_before: s in recorder.odom or recorder.handled() > h,
+                      config.frame_timeout_s, process, f"waiting for the node to handle frame {len(stamps)}", log)
+            if progress is not None:
+                progress(len(stamps))
+        if not stamps:
+            raise NoFramesError("the recording yielded no usable image frame")
+        _wait(recorder, lambda: stamps[-1] in recorder.odom or recorder.handled() >= len(stamps), config.frame_timeout_s,
+              process, "waiting for the last frame", log)
+        runtime = time.perf_counter() - start
+    finally:
+        if process is not None and process.poll() is None:
+            process.terminate()
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+        log.unlink(missing_ok=True)
+    return _result(stamps, recorder.odom, runtime)
+
+
+def _result(stamps: list[int], odom: dict[int, FloatArray], runtime_s: float) -> RunResult:
+    """RunResult of the recorded odometry: the first frame is the origin, frames without odometry are NaN."""
+    poses = np.full((len(stamps), 4, 4), np.nan)
+    poses[0] = np.eye(4)
+    for i, stamp in enumerate(stamps[1:], start=1):
+        if stamp in odom:
+            poses[i] = odom[stamp]
+    dropped = sum(1 for s in stamps[1:] if s not in odom)
+    T_base_cam = transform_from_camera_to_base(DEFAULT_CAMERA_TO_BASE)
+    return RunResult(np.asarray(stamps, dtype=np.int64), poses, T_base_cam, 0, runtime_s, dropped)

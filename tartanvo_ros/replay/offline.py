@@ -1,0 +1,132 @@
+"""Offline replay: frames through the node's pipeline in-process, as fast as the CPU allows.
+
+The same steps as ``tartanvo_node``: rectify with the frame's :class:`msg_adapters.CameraModel` (unless the
+topic is already rectified), ``VOSession.process`` on the rectified image with the rectified intrinsics
+(``P``), then ``TrajectoryIntegrator.step`` with a per-step scale. Any :class:`MotionSource` can stand in for
+the pipeline (tests feed ground-truth motion to check the harness end to end).
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Optional, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from tartanvo_ros.errors import InputError
+from tartanvo_ros.evaluation.trajectory import Trajectory
+from tartanvo_ros.geometry import se3_inverse
+from tartanvo_ros.pipeline import TrajectoryIntegrator, VOSession
+from tartanvo_ros.preprocess import Intrinsics
+from tartanvo_ros.replay.errors import NoFramesError
+from tartanvo_ros.replay.recording import RawFrame
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+Progress = Callable[[int], None]
+
+
+class MotionSource(Protocol):
+    """Relative camera motion per frame: ``T_prev_curr`` (optical frame) or None (first frame, restart)."""
+
+    def process(self, bgr: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[FloatArray]:
+        """Motion from the previous frame to this one; raises ``InputError`` for an unusable frame."""
+
+
+class PipelineMotion:
+    """The node's pipeline as a motion source (unit-length translation)."""
+
+    def __init__(self, session: VOSession) -> None:
+        self.session = session
+
+    def process(self, bgr: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[FloatArray]:
+        estimate = self.session.process(bgr, stamp_ns, k)
+        return None if estimate is None else estimate.T_prev_curr
+
+
+def rectified_input(frame: RawFrame) -> tuple[npt.NDArray[np.uint8], Intrinsics]:
+    """The image and intrinsics the pipeline sees: rectified pixels, intrinsics from ``P``."""
+    camera = frame.camera
+    bgr = frame.bgr if frame.rectified else camera.rectify_image(frame.bgr)
+    p = camera.rectified_intrinsics
+    return np.ascontiguousarray(bgr), Intrinsics(p.fx, p.fy, p.cx, p.cy, p.width, p.height)
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Per input frame: stamp and ``T_odom_base`` (NaN where the frame was not tracked), plus counts."""
+
+    stamps_ns: IntArray
+    T_odom_base: FloatArray
+    T_base_cam: FloatArray
+    frames_rejected: int
+    runtime_s: float
+    dropped_frames: int = 0
+    """Frames sent but never answered (live mode)."""
+
+    @property
+    def frames_total(self) -> int:
+        return int(self.stamps_ns.shape[0])
+
+    @property
+    def frames_tracked(self) -> int:
+        return int(np.count_nonzero(np.isfinite(self.T_odom_base).all(axis=(1, 2))))
+
+    def camera_trajectory(self) -> Trajectory:
+        """Tracked camera poses ``T_c0_ck`` (optical frame of the first frame), as scored."""
+        keep = np.isfinite(self.T_odom_base).all(axis=(1, 2))
+        inv = se3_inverse(self.T_base_cam)
+        poses = np.einsum("ij,njk,kl->nil", inv, self.T_odom_base[keep], self.T_base_cam)
+        return Trajectory(self.stamps_ns[keep], poses)
+
+
+def run_offline(
+    frames: Iterable[RawFrame],
+    source: MotionSource,
+    *,
+    scale_m: float = 1.0,
+    T_base_cam: Optional[FloatArray] = None,
+    max_frames: Optional[int] = None,
+    progress: Optional[Progress] = None,
+) -> RunResult:
+    """Feed ``frames`` to ``source`` and integrate the motions as the node does (``scale_m`` metres per unit step).
+
+    The first accepted frame is the odom origin (identity). A frame the source rejects (``InputError``) or answers
+    with None after the first (gap restart) has no pose; the chain goes on from the last pose.
+    """
+    integrator = TrajectoryIntegrator() if T_base_cam is None else TrajectoryIntegrator(T_base_cam=T_base_cam)
+    stamps: list[int] = []
+    poses: list[FloatArray] = []
+    rejected = 0
+    has_origin = False
+    nan_pose = np.full((4, 4), np.nan)
+    start = time.perf_counter()
+    for frame in frames:
+        if max_frames is not None and len(stamps) >= max_frames:
+            break
+        bgr, k = rectified_input(frame)
+        try:
+            motion = source.process(bgr, frame.stamp_ns, k)
+        except InputError:
+            rejected += 1
+            motion, pose = None, nan_pose
+        else:
+            pose = nan_pose if has_origin else integrator.T_odom_base.copy()
+            has_origin = True
+        if motion is not None:
+            pose, _ = integrator.step(motion, scale_m)
+        stamps.append(frame.stamp_ns)
+        poses.append(pose)
+        if progress is not None:
+            progress(len(stamps))
+    if not stamps:
+        raise NoFramesError("the recording yielded no usable image frame")
+    return RunResult(
+        np.asarray(stamps, dtype=np.int64),
+        np.asarray(poses),
+        integrator.T_base_cam.copy(),
+        rejected,
+        time.perf_counter() - start,
+    )

@@ -1,0 +1,176 @@
+"""Trajectories from messages and files: ground truth and estimates for scoring, all as camera poses ``T_w_c``.
+
+Supported message types (ROS 2 names; ROS 1 bags are mapped to them by rosbags):
+``geometry_msgs/TransformStamped`` (Vicon), ``geometry_msgs/PoseStamped``, ``PoseWithCovarianceStamped``,
+``nav_msgs/Odometry`` (T265 ``/camera/pose/sample``, the node's ``/tartanvo/odom``) and
+``geometry_msgs/PointStamped`` (Leica: position only, so only translation metrics are meaningful).
+Files: TUM (8 columns), KITTI (12 columns, with a times file or a frame rate) and the EuRoC ground-truth csv.
+
+A rigid offset ``T_G_C`` (camera in the tracked body's frame) turns body poses into camera poses:
+``T_W_C = T_W_G @ T_G_C`` (EuRoC: ``T_BS`` of ``cam0/sensor.yaml``; T265 / Vicon: ``--gt-offset``).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import numpy.typing as npt
+
+from msg_adapters import header_stamp_ns
+from msg_adapters.errors import MsgAdapterError
+from tartanvo_ros.evaluation.io import read_euroc_groundtruth, read_kitti, read_tum
+from tartanvo_ros.evaluation.trajectory import Trajectory
+from tartanvo_ros.geometry import make_transform, matrix_from_quat_xyzw
+from tartanvo_ros.replay.errors import GroundTruthError, TopicError, TrajectoryFileError
+from tartanvo_ros.replay.recording import BagRecording, format_topics, is_bag, pick_topic
+
+FloatArray = npt.NDArray[np.float64]
+
+POSE_TYPES: tuple[str, ...] = (
+    "geometry_msgs/msg/TransformStamped",
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "nav_msgs/msg/Odometry",
+)
+POSITION_TYPES: tuple[str, ...] = ("geometry_msgs/msg/PointStamped",)
+TRAJECTORY_TYPES = POSE_TYPES + POSITION_TYPES
+
+
+@dataclass(frozen=True)
+class PoseSeries:
+    """A trajectory ``T_w_c`` and where it came from; ``position_only`` if the source has no orientation."""
+
+    trajectory: Trajectory
+    source: str
+    position_only: bool = False
+
+
+def parse_offset(values: Sequence[float]) -> FloatArray:
+    """``T_G_C`` (4x4) from ``[x, y, z, qx, qy, qz, qw]`` (metres, ``quat_xyzw``, normalised)."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.shape != (7,) or not np.all(np.isfinite(v)):
+        raise GroundTruthError(f"--gt-offset needs 7 finite numbers x y z qx qy qz qw, got {list(values)}")
+    norm = float(np.linalg.norm(v[3:]))
+    if norm < 1e-6:
+        raise GroundTruthError(f"--gt-offset quaternion {v[3:].tolist()} has zero norm")
+    return make_transform(matrix_from_quat_xyzw(v[3:] / norm), v[:3])
+
+
+def apply_offset(series: PoseSeries, T_G_C: FloatArray) -> PoseSeries:
+    """Camera poses ``T_W_G @ T_G_C``; a position-only series accepts only the identity offset."""
+    if np.allclose(T_G_C, np.eye(4)):
+        return series
+    if series.position_only:
+        raise GroundTruthError(
+            f"{series.source} has positions only: a rigid offset needs the body's orientation; drop --gt-offset"
+        )
+    poses = series.trajectory.poses @ T_G_C
+    return PoseSeries(Trajectory(series.trajectory.stamps_ns, poses), series.source + " @ offset", False)
+
+
+def _xyz(v: Any) -> list[float]:
+    return [float(v.x), float(v.y), float(v.z)]
+
+
+def _pose_matrix(position: Any, orientation: Any) -> FloatArray:
+    q = np.array([orientation.x, orientation.y, orientation.z, orientation.w], dtype=np.float64)
+    norm = float(np.linalg.norm(q))
+    if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
+        raise ValueError(f"quaternion {q.tolist()} is not unit length")
+    return make_transform(matrix_from_quat_xyzw(q / norm), _xyz(position))
+
+
+def pose_from_msg(msg: Any, msgtype: str) -> FloatArray:
+    """The 4x4 pose carried by a message of ``msgtype`` (rotation identity for ``PointStamped``)."""
+    if msgtype == "geometry_msgs/msg/TransformStamped":
+        return _pose_matrix(msg.transform.translation, msg.transform.rotation)
+    if msgtype == "geometry_msgs/msg/PoseStamped":
+        return _pose_matrix(msg.pose.position, msg.pose.orientation)
+    if msgtype in ("geometry_msgs/msg/PoseWithCovarianceStamped", "nav_msgs/msg/Odometry"):
+        return _pose_matrix(msg.pose.pose.position, msg.pose.pose.orientation)
+    if msgtype == "geometry_msgs/msg/PointStamped":
+        return make_transform(np.eye(3), _xyz(msg.point))
+    raise ValueError(f"unsupported message type {msgtype}")
+
+
+def series_from_bag_topic(bag: BagRecording, topic: str, msgtype: str) -> PoseSeries:
+    """The poses of one topic (header stamps), sorted; repeated stamps keep the first message."""
+    stamps: list[int] = []
+    poses: list[FloatArray] = []
+    for _, _, msg in bag.messages([topic]):
+        try:
+            stamp = header_stamp_ns(msg)
+            pose = pose_from_msg(msg, msgtype)
+        except (MsgAdapterError, ValueError, AttributeError):
+            bag.skipped.add(f"unusable {topic} message")
+            continue
+        if np.all(np.isfinite(pose)):
+            stamps.append(stamp)
+            poses.append(pose)
+    if not stamps:
+        raise GroundTruthError(f"{bag.path}: topic {topic} holds no usable pose")
+    order = np.argsort(np.asarray(stamps, dtype=np.int64), kind="stable")
+    sorted_stamps = np.asarray(stamps, dtype=np.int64)[order]
+    keep = np.concatenate(([True], np.diff(sorted_stamps) > 0))
+    trajectory = Trajectory(sorted_stamps[keep], np.asarray(poses)[order][keep])
+    return PoseSeries(trajectory, f"{bag.path.name}:{topic}", msgtype in POSITION_TYPES)
+
+
+def bag_trajectory_topic(bag: BagRecording, override: Optional[str], candidates: Sequence[str], what: str) -> tuple[str, str]:
+    """``(topic, msgtype)`` of the trajectory topic for ``what`` (override, candidate, or the only pose topic)."""
+    topics = bag.topics()
+    found = pick_topic(topics, override, candidates, TRAJECTORY_TYPES, what)
+    if found is None:
+        raise TopicError(
+            f"{bag.path}: no {what} topic found (need one of {list(TRAJECTORY_TYPES)}); "
+            f"topics: {format_topics(topics)}; pass the topic explicitly"
+        )
+    return found.name, found.msgtype
+
+
+def _count_columns(path: Path) -> int:
+    """Number of whitespace/comma separated fields on the first data line of a text file."""
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            stripped = line.strip()
+            if stripped and not stripped.startswith("#"):
+                return len(stripped.replace(",", " ").split())
+    raise TrajectoryFileError(f"{path} holds no data line")
+
+
+def read_trajectory_file(
+    path: Path,
+    *,
+    topic: Optional[str] = None,
+    times: Optional[Path] = None,
+    rate_hz: Optional[float] = None,
+    what: str = "estimate",
+) -> PoseSeries:
+    """A trajectory from a TUM, KITTI or EuRoC csv file, or a pose topic of a bag (format from the content).
+
+    KITTI needs ``times`` (a times.txt) or ``rate_hz``; a bag needs ``topic`` unless it has exactly one pose topic.
+    """
+    if not path.exists():
+        raise TrajectoryFileError(f"{what} not found: {path}")
+    if is_bag(path):
+        with BagRecording(path) as bag:
+            name, msgtype = bag_trajectory_topic(bag, topic, (), what)
+            return series_from_bag_topic(bag, name, msgtype)
+    try:
+        if path.suffix == ".csv":
+            return PoseSeries(read_euroc_groundtruth(path), f"{path.name} (EuRoC csv)")
+        columns = _count_columns(path)
+        if columns == 8:
+            return PoseSeries(read_tum(path), f"{path.name} (TUM)")
+        if columns == 12:
+            if times is None and rate_hz is None:
+                raise TrajectoryFileError(f"{path} is a KITTI pose file: give a times file (--times) or a frame rate (--rate-hz)")
+            return PoseSeries(read_kitti(path, times_path=times, rate_hz=rate_hz), f"{path.name} (KITTI)")
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise TrajectoryFileError(f"cannot read {what} {path}: {exc}") from None
+    raise TrajectoryFileError(
+        f"{path}: {columns} columns; expected TUM (8: t x y z qx qy qz qw), KITTI (12) or a EuRoC csv"
+    )
