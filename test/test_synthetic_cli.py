@@ -1,0 +1,44 @@
+"""tartanvo-synth subcommands run and write what they announce (small sizes)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from rosbags.highlevel import AnyReader
+
+from tartanvo_ros.synthetic.cli import main
+from tartanvo_ros.synthetic.preview import benchmark, flow_to_bgr
+from tartanvo_ros.synthetic.camera import pinhole
+from tartanvo_ros.synthetic.training import iter_shard_pairs
+
+
+def test_sample_writes_a_euroc_folder(tmp_path: Path, capsys) -> None:
+    assert main(["sample", "--out", str(tmp_path), "--frames", "3"]) == 0
+    assert len(list((tmp_path / "mav0" / "cam0" / "data").glob("*.png"))) == 3
+    assert (tmp_path / "mav0" / "state_groundtruth_estimate0" / "data.csv").is_file()
+    assert "mav0" in capsys.readouterr().out
+
+
+def test_bag_and_training_subcommands(tmp_path: Path) -> None:
+    assert main(["rosbag2", "--out", str(tmp_path / "rs"), "--profile", "realsense", "--storage", "sqlite3",
+                 "--frames", "2", "--scale", "0.25"]) == 0
+    with AnyReader([tmp_path / "rs"]) as reader:
+        assert {c.topic for c in reader.connections} >= {"/camera/camera/infra1/image_rect_raw", "/camera/pose/sample"}
+    assert main(["rosbag1", "--out", str(tmp_path / "e.bag"), "--frames", "2", "--scale", "0.25", "--gt", "leica"]) == 0
+    assert (tmp_path / "e.bag").stat().st_size > 0
+    assert main(["training", "--out", str(tmp_path / "tr"), "--n", "2", "--width", "96", "--height", "64",
+                 "--focal", "48"]) == 0
+    pairs = list(iter_shard_pairs(sorted((tmp_path / "tr").glob("*.npz"))))
+    assert len(pairs) == 2 and pairs[0]["flow"].shape == (64, 96, 2)
+
+
+def test_benchmark_and_flow_picture() -> None:
+    results = benchmark(frames=2, camera=pinhole(64, 48))
+    assert [r.scene for r in results] == ["room", "corridor", "outdoor"]
+    assert all(r.render_fps > 0 and r.full_fps <= r.render_fps for r in results)
+    flow = np.zeros((4, 4, 2), np.float32)
+    flow[..., 0] = 1.0
+    valid = np.ones((4, 4), bool)
+    valid[0, 0] = False
+    pic = flow_to_bgr(flow, valid, 1.0)
+    assert pic.shape == (4, 4, 3) and pic[0, 0].sum() == 0 and pic[1, 1].sum() > 0
