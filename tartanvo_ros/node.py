@@ -69,7 +69,7 @@ class StartupError(TartanVOError):
 
 
 def input_qos(reliability: str, depth: int) -> QoSProfile:
-    """QoS of image/camera_info/scale inputs: volatile, ``best_effort`` (matches every publisher) or ``reliable``."""
+    """Volatile input QoS, ``best_effort`` (matches every publisher) or ``reliable`` (only reliable publishers)."""
     policy = ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=policy, durability=DurabilityPolicy.VOLATILE)
 
@@ -156,8 +156,9 @@ class TartanVONode(Node):
         return CovarianceParams(config.cov_translation_rel, config.cov_translation_floor_m, config.cov_rotation_rad)
 
     def _create_interfaces(self, config: NodeConfig) -> None:
-        qos_in = input_qos(config.qos_reliability, config.qos_depth)
-        self._image_sub = self.create_subscription(Image, "image", self._on_image, qos_in)
+        qos_image = input_qos(config.qos_reliability, config.qos_depth)
+        qos_in = input_qos("best_effort", config.qos_depth)  # matches every publisher; only the latest value matters
+        self._image_sub = self.create_subscription(Image, "image", self._on_image, qos_image)
         self._info_sub = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, qos_in)
         self._latched_info_sub: Optional[Any] = None
         self._latched_watch = self.create_timer(LATCHED_WATCH_PERIOD_S, self._watch_latched_camera_info)

@@ -57,9 +57,10 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("publish_path", False, "Publish /tartanvo/path (nav_msgs/Path)"),
     ParamSpec("path_max_length", 1000, "Poses kept in /tartanvo/path (oldest dropped)", int_range=(1, 100000)),
     ParamSpec("qos_reliability", "best_effort",
-              "Reliability of the image/camera_info/scale subscriptions ('best_effort' matches every publisher)",
+              "Reliability of the image subscription ('best_effort' matches every publisher; 'reliable' only reliable "
+              "ones). camera_info, scale and speed are always best effort (plus a latched camera_info subscription)",
               choices=("best_effort", "reliable")),
-    ParamSpec("qos_depth", 5, "History depth of the input subscriptions", int_range=(1, 100)),
+    ParamSpec("qos_depth", 5, "History depth of the input subscriptions (the worker keeps only the newest image)", int_range=(1, 100)),
     ParamSpec("rectified_input", "auto",
               "'auto': images are rectified if the image topic's last name starts with image_rect, else they are "
               "undistorted when CameraInfo has distortion; 'true': never undistort; 'false': always treat as raw",
