@@ -162,7 +162,9 @@ class TartanVONode(Node):
         self._info_sub = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, qos_in)
         self._latched_info_sub: Optional[Any] = None
         self._latched_watch = self.create_timer(LATCHED_WATCH_PERIOD_S, self._watch_latched_camera_info)
-        self._camera = CameraState(config.rectified_input, self._image_sub.topic_name, config.intrinsics_px)
+        self._camera = CameraState(
+            config.rectified_input, self._image_sub.topic_name, config.intrinsics_px, config.distortion
+        )
         if config.scale_source == "topic":
             self.create_subscription(Float32, "scale", self._on_scale, qos_in)
         elif config.scale_source == "odometry":

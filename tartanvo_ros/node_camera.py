@@ -7,6 +7,8 @@ remapped with the CameraInfo's K, D, R, P when it needs it (nonzero D, R != I or
 """
 from __future__ import annotations
 
+import dataclasses
+import threading
 from typing import Any, Optional, Tuple
 
 import numpy as np
@@ -39,14 +41,32 @@ def camera_info_key(msg: Any) -> Tuple[Any, ...]:
     )
 
 
+def parameter_camera_model(intrinsics_px: Tuple[float, float, float, float], d: Tuple[float, ...], width: int, height: int) -> CameraModel:
+    """Camera of fx, fy, cx, cy (px) and plumb_bob ``d`` for ``width`` x ``height`` images; rectified image keeps K."""
+    model = CameraModel.from_intrinsics(*intrinsics_px, width, height)
+    if not any(d):
+        return model
+    if len(d) != 5 or not all(np.isfinite(d)):
+        raise ValueError(f"distortion must be 5 finite plumb_bob coefficients, got {list(d)}")
+    return dataclasses.replace(model, D=np.array(d, dtype=np.float64), distortion_model="plumb_bob")
+
+
 class CameraState:
     """Turns decoded BGR frames into (rectified frame, intrinsics) for the pipeline."""
 
-    def __init__(self, rectified_input: str, image_topic: str, intrinsics_px: Optional[Tuple[float, float, float, float]]) -> None:
+    def __init__(
+        self,
+        rectified_input: str,
+        image_topic: str,
+        intrinsics_px: Optional[Tuple[float, float, float, float]],
+        distortion: Tuple[float, ...] = (0.0,) * 5,
+    ) -> None:
         if rectified_input not in ("auto", "true", "false"):
             raise ValueError(f"rectified_input must be auto, true or false, got {rectified_input!r}")
         self.already_rectified = rectified_input == "true" or (rectified_input == "auto" and is_rectified_topic(image_topic))
         self._param_px = intrinsics_px
+        self._param_d = tuple(float(v) for v in distortion)
+        self._lock = threading.Lock()
         self._info_key: Optional[Tuple[Any, ...]] = None
         self._info_model: Optional[CameraModel] = None
         self._param_model: Optional[CameraModel] = None
@@ -64,17 +84,19 @@ class CameraState:
         if key == self._info_key:
             return False
         model = CameraModel.from_camera_info(msg)
-        self._info_model, self._info_key = model, key
+        with self._lock:
+            self._info_model, self._info_key = model, key
         return True
 
     def _model_for(self, width: int, height: int) -> CameraModel:
         """The CameraInfo model, else one from parameters for this image size; ``FrameRejected`` if neither."""
-        if self._info_model is not None:
-            return self._info_model
+        with self._lock:
+            if self._info_model is not None:
+                return self._info_model
         if self._param_px is None:
             raise FrameRejected("no_intrinsics", "no CameraInfo received and fx/fy parameters not set: waiting")
         if self._param_model is None or (self._param_model.width, self._param_model.height) != (width, height):
-            self._param_model = CameraModel.from_intrinsics(*self._param_px, width, height)
+            self._param_model = parameter_camera_model(self._param_px, self._param_d, width, height)
         return self._param_model
 
     def prepare(self, bgr: UInt8Image) -> Tuple[UInt8Image, Intrinsics]:

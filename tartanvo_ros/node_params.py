@@ -70,6 +70,8 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("fy", 0.0, "Focal length y (px) used without CameraInfo; 0 = not set", float_range=(0.0, 1.0e6)),
     ParamSpec("cx", 0.0, "Principal point x (px) used without CameraInfo", float_range=(-1.0e6, 1.0e6)),
     ParamSpec("cy", 0.0, "Principal point y (px) used without CameraInfo", float_range=(-1.0e6, 1.0e6)),
+    ParamSpec("distortion", [0.0] * 5, "plumb_bob D [k1, k2, p1, p2, k3] of the fx/fy/cx/cy camera (raw images are "
+              "undistorted with it); all zero = none. Unused once CameraInfo arrives"),
     ParamSpec("scale_source", "none",
               "Metric scale of each step: 'none' (unit-length steps, up to scale), 'fixed', 'topic' "
               "(std_msgs/Float32 metres per frame on 'scale') or 'odometry' (speed on 'speed' times dt)",
@@ -118,6 +120,7 @@ class NodeConfig:
     qos_depth: int
     rectified_input: str
     intrinsics_px: Optional[Tuple[float, float, float, float]]
+    distortion: Tuple[float, ...]
     scale_source: str
     scale_odometry_type: str
     fixed_speed_mps: float
@@ -208,6 +211,9 @@ def config_from_values(values: Mapping[str, ParamValue]) -> NodeConfig:
     except ConfigError as exc:
         problems.append(str(exc))
     fx, fy, cx, cy = (float(merged[n]) for n in ("fx", "fy", "cx", "cy"))  # type: ignore[arg-type]
+    distortion = tuple(float(v) for v in merged["distortion"])  # type: ignore[union-attr]
+    if len(distortion) != 5:
+        problems.append(f"distortion needs the 5 plumb_bob coefficients [k1, k2, p1, p2, k3], got {len(distortion)}")
     if (fx > 0) != (fy > 0):
         problems.append(f"set both fx and fy (> 0) or neither, got fx={fx}, fy={fy}")
     speed, step = float(merged["fixed_speed_mps"]), float(merged["fixed_step_m"])  # type: ignore[arg-type]
@@ -233,6 +239,7 @@ def config_from_values(values: Mapping[str, ParamValue]) -> NodeConfig:
         qos_depth=int(merged["qos_depth"]),  # type: ignore[arg-type]
         rectified_input=str(merged["rectified_input"]),
         intrinsics_px=(fx, fy, cx, cy) if fx > 0 else None,
+        distortion=distortion,
         scale_source=str(merged["scale_source"]),
         scale_odometry_type=str(merged["scale_odometry_type"]),
         fixed_speed_mps=speed,

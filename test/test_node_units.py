@@ -248,3 +248,15 @@ def test_rectification_rule(mode, topic, rectifies):
     image = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
     out, _ = cam.prepare(image)
     assert (not np.array_equal(out, image)) == rectifies
+
+
+def test_parameter_distortion_undistorts_raw_images():
+    d = (-0.28, 0.07, 0.0, 0.0, 0.0)  # EuRoC-like radial distortion
+    image = np.random.default_rng(1).integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    raw = CameraState("auto", "/cam0/image_raw", (100.0, 100.0, 80.0, 60.0), d)
+    out, k = raw.prepare(image)
+    assert not np.array_equal(out, image) and k.fx == 100.0
+    plain = CameraState("auto", "/cam0/image_raw", (100.0, 100.0, 80.0, 60.0))
+    assert np.array_equal(plain.prepare(image)[0], image)
+    with pytest.raises(ConfigError, match="5 plumb_bob"):
+        config_from_values({"distortion": [0.1, 0.2]})

@@ -1,0 +1,34 @@
+"""Launch tartanvo_node beside a camera driver: ``ros2 launch tartanvo_ros tartanvo.launch.py image:=... camera_info:=...``.
+
+Needs ``launch`` and ``launch_ros`` (a full ROS 2 install); the pip/wheel environment has neither, run the node with
+``ros2 run`` / ``python -m tartanvo_ros.node`` there.
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def generate_launch_description() -> LaunchDescription:
+    """Node with the camera topic remaps and a parameters file (default: config/tartanvo.yaml)."""
+    default_params = os.path.join(get_package_share_directory("tartanvo_ros"), "config", "tartanvo.yaml")
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument("image", default_value="/camera/image_raw", description="sensor_msgs/Image topic"),
+            DeclareLaunchArgument("camera_info", default_value="/camera/camera_info", description="sensor_msgs/CameraInfo topic"),
+            DeclareLaunchArgument("params_file", default_value=default_params, description="tartanvo_node parameters (YAML)"),
+            DeclareLaunchArgument("log_level", default_value="info", description="rclpy log level"),
+            Node(
+                package="tartanvo_ros",
+                executable="tartanvo_node",
+                name="tartanvo_node",
+                output="screen",
+                parameters=[LaunchConfiguration("params_file")],
+                remappings=[("image", LaunchConfiguration("image")), ("camera_info", LaunchConfiguration("camera_info"))],
+                arguments=["--ros-args", "--log-level", LaunchConfiguration("log_level")],
+            ),
+        ]
+    )
