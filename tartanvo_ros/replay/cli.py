@@ -139,11 +139,9 @@ def _gt_options(args: argparse.Namespace) -> GroundTruthOptions:
 
 def _make_runner(args: argparse.Namespace) -> tuple[Runner, dict[str, Any], str]:
     """The offline or live runner, its description and the default system name."""
-    from tartanvo_ros.checkpoint import default_checkpoint_path, load_checkpoint
+    from tartanvo_ros.checkpoint import default_checkpoint_path
 
     checkpoint = args.checkpoint or default_checkpoint_path()
-    if args.checkpoint is None and not checkpoint.exists():
-        raise TartanVOError(f"the bundled default model is missing: {checkpoint}; pass --checkpoint FILE")
     name = args.name or f"tartanvo-{Path(checkpoint).stem}" + ("" if args.motion == "network" else f"-{args.motion}")
     if args.live:
         from tartanvo_ros.replay.live import LiveConfig, run_live
@@ -154,11 +152,38 @@ def _make_runner(args: argparse.Namespace) -> tuple[Runner, dict[str, Any], str]
         details = {"mode": f"live (tartanvo_node, {'lockstep' if args.rate <= 0 else f'rate x{args.rate:g}'})"}
 
         def live(frames: Any, max_frames: Optional[int], progress: Any) -> Any:
+            _check_checkpoint(args, checkpoint)
             return run_live(frames, config, max_frames=max_frames, progress=progress)
 
         return live, {**details, "checkpoint": str(checkpoint)}, name
+    details = {
+        "mode": "offline (in-process pipeline)",
+        "checkpoint": str(checkpoint),
+        "motion": args.motion,
+        "scale": "unit steps (unknown scale)" if args.scale_m == 1.0 else f"{args.scale_m:g} m per frame",
+    }
+    loaded: list[Runner] = []
+
+    def offline(frames: Any, max_frames: Optional[int], progress: Any) -> Any:
+        if not loaded:  # the model loads only once the recording has been opened and checked
+            loaded.append(_offline_runner(args, checkpoint, details))
+        return loaded[0](frames, max_frames, progress)
+
+    return offline, details, name
+
+
+def _check_checkpoint(args: argparse.Namespace, checkpoint: Path) -> None:
+    """Fail clearly when the bundled default model (no ``--checkpoint``) is not installed."""
+    if args.checkpoint is None and not checkpoint.exists():
+        raise TartanVOError(f"the bundled default model is missing: {checkpoint}; pass --checkpoint FILE")
+
+
+def _offline_runner(args: argparse.Namespace, checkpoint: Path, details: dict[str, Any]) -> Runner:
+    """Load the model and build the in-process runner; adds the model's description to ``details``."""
+    _check_checkpoint(args, checkpoint)
     import torch
 
+    from tartanvo_ros.checkpoint import load_checkpoint
     from tartanvo_ros.pipeline import PipelineConfig, VOSession
     from tartanvo_ros.replay.offline import PipelineMotion
 
@@ -166,13 +191,8 @@ def _make_runner(args: argparse.Namespace) -> tuple[Runner, dict[str, Any], str]
     model = load_checkpoint(checkpoint, device=args.device, matcher=args.matcher)
     session = VOSession(model, PipelineConfig(device=args.device, motion=args.motion))
     meta = model.metadata
-    details = {
-        "mode": "offline (in-process pipeline)",
-        "checkpoint": f"{checkpoint} (matcher {meta.matcher}, trained on {meta.trained_on})",
-        "motion": args.motion,
-        "scale": "unit steps (unknown scale)" if args.scale_m == 1.0 else f"{args.scale_m:g} m per frame",
-    }
-    return offline_runner(PipelineMotion(session), args.scale_m), details, name
+    details["checkpoint"] = f"{checkpoint} (matcher {meta.matcher}, trained on {meta.trained_on})"
+    return offline_runner(PipelineMotion(session), args.scale_m)
 
 
 def _unique_names(inputs: Sequence[Path]) -> list[str]:

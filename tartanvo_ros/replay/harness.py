@@ -10,6 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from tartanvo_ros.evaluation.io import read_euroc_groundtruth, write_json, write_tum
+from msg_adapters import is_rectified_topic
 from tartanvo_ros.evaluation.report import summary_markdown
 from tartanvo_ros.replay.errors import GroundTruthError, TopicError, TrajectoryFileError
 from tartanvo_ros.replay.offline import MotionSource, Progress, RunResult, run_offline
@@ -89,7 +90,12 @@ def _bag_frames(bag: BagRecording, choice: TopicChoice) -> tuple[Iterator[RawFra
         raise TopicError(f"{bag.path}: no image topic found (tried {list(IMAGE_TOPICS)}); topics: {format_topics(topics)}")
     info_name = choice.camera_info or camera_info_topic_for(image.name)
     info = pick_topic(topics, info_name, (), (CAMERA_INFO_TYPE,), "camera_info")
-    details = {"image topic": image.name, "camera_info topic": info_name}
+    is_rect = is_rectified_topic(image.name) if choice.rectified is None else choice.rectified
+    details = {
+        "image topic": image.name,
+        "camera_info topic": info_name,
+        "rectification": "none (images already rectified)" if is_rect else "from camera_info when distorted",
+    }
     return bag.frames(image, info, choice.rectified), image.count, details
 
 
@@ -142,7 +148,11 @@ def open_inputs(path: Path, choice: TopicChoice, gt: GroundTruthOptions) -> Inpu
         if isinstance(recording, EuRoCRecording):
             frames: Iterator[RawFrame] = recording.frames()
             count = len(recording.images)
-            details: dict[str, Any] = {"image topic": "mav0/cam0 (EuRoC folder)", "calibration": "cam0/sensor.yaml"}
+            details: dict[str, Any] = {
+                "image topic": "mav0/cam0 (EuRoC folder)",
+                "calibration": "cam0/sensor.yaml",
+                "rectification": "from sensor.yaml" if recording.camera.needs_rectification else "none (no distortion)",
+            }
         else:
             frames, count, details = _bag_frames(recording, choice)
         series = _ground_truth(recording, choice, gt)

@@ -19,9 +19,17 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from tartanvo_ros.evaluation.association import DEFAULT_MAX_DIFF_NS, DEFAULT_MAX_GAP_NS, associate, interpolate_reference
 from tartanvo_ros.evaluation.evaluate import MIN_POSES, Evaluation, Metrics, evaluate
+from tartanvo_ros.evaluation.metrics import (
+    error_statistics,
+    kitti_relative_errors,
+    pairs_by_frames,
+    pairs_by_path,
+    relative_pose_errors,
+)
 from tartanvo_ros.evaluation.trajectory import Trajectory
 from tartanvo_ros.replay.errors import NoOverlapError
 from tartanvo_ros.replay.trajectories import PoseSeries
@@ -59,9 +67,8 @@ class Scored:
 
 
 def _without_rotation(t: Trajectory) -> Trajectory:
-    poses = np.tile(np.eye(4), (len(t), 1, 1))
-    poses[:, :3, 3] = t.positions
-    return Trajectory(t.stamps_ns, poses)
+    """The same positions with every orientation set to identity."""
+    return Trajectory(t.stamps_ns, _positions_as_poses(t.positions))
 
 
 def _reference_at(estimate: Trajectory, gt: Trajectory, config: AssociationConfig) -> tuple[Trajectory, Trajectory]:
@@ -115,8 +122,32 @@ def score(
     metrics["association_max_diff_s"] = config.max_diff_ns * 1e-9 if config.mode == "nearest" else None
     metrics["interpolation_max_gap_s"] = config.max_gap_ns * 1e-9 if config.mode == "interpolate" else None
     if gt.position_only:
-        metrics.update(dict.fromkeys(ROTATION_KEYS))
+        metrics.update(_translation_only(evaluation))
     return Scored(evaluation, metrics, est, ref)
+
+
+def _translation_only(evaluation: Evaluation) -> Metrics:
+    """RPE/KITTI translation errors from displacements of the Sim(3)-aligned positions in the world frame
+    (no orientation to express them in the body), rotation metrics None."""
+    est = _positions_as_poses(evaluation.estimate_sim3_positions)
+    ref = _positions_as_poses(evaluation.reference_positions)
+    out: Metrics = dict.fromkeys(ROTATION_KEYS)
+    for prefix, pairs in (
+        ("rpe", pairs_by_frames(est.shape[0], 1)),
+        ("rpe_per_m", pairs_by_path(est[:, :3, 3], float(evaluation.metrics["rpe_per_m_delta_m"] or 1.0))),
+    ):
+        if pairs.shape[0]:
+            stats = error_statistics(relative_pose_errors(est, ref, pairs)[0])
+            out[f"{prefix}_trans_rmse_m"], out[f"{prefix}_trans_mean_m"] = stats["rmse"], stats["mean"]
+    kitti = kitti_relative_errors(est, ref)
+    out["t_rel_pct"] = None if kitti is None else kitti[0]
+    return out
+
+
+def _positions_as_poses(positions: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    poses = np.tile(np.eye(4), (positions.shape[0], 1, 1))
+    poses[:, :3, 3] = positions
+    return poses
 
 
 def _span(t: Trajectory) -> str:
