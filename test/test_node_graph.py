@@ -347,3 +347,51 @@ def test_optical_motion_maps_to_rep103_base_link(make_graph, frames, motion):
     else:
         assert yaw == pytest.approx(0.2) and tw.angular.z == pytest.approx(1.0)
         assert last.pose.pose.position.y > 0  # the second step goes forward along the yawed (left) heading
+
+
+@pytest.mark.parametrize("name", ["tartanvo.yaml", "euroc.yaml", "realsense_d435i.yaml"])
+def test_shipped_params_files_load_into_the_node(checkpoint, name):
+    """The rcl YAML parser and the declared parameter types accept each shipped file (with --params-file)."""
+    from pathlib import Path
+
+    from rclpy.parameter import Parameter
+
+    from tartanvo_ros.node import TartanVONode
+
+    path = Path(__file__).resolve().parent.parent / "config" / name
+    ctx = rclpy.Context()
+    rclpy.init(args=["--ros-args", "--params-file", str(path)], context=ctx, domain_id=next(_DOMAINS))
+    try:
+        node = TartanVONode(context=ctx, parameter_overrides=[Parameter("checkpoint", value=checkpoint)])
+        loaded = node.get_parameter("max_gap_s").value
+        expected = {"tartanvo.yaml": 1.0, "euroc.yaml": 0.5, "realsense_d435i.yaml": 0.3}[name]
+        assert loaded == expected
+        node.destroy_node()
+    finally:
+        ctx.try_shutdown()
+
+
+@pytest.mark.parametrize("kind", ["odometry", "twist"])
+def test_scale_from_wheel_odometry_speed_times_dt(make_graph, frames, kind):
+    from geometry_msgs.msg import TwistStamped
+    from nav_msgs.msg import Odometry
+
+    from msg_adapters import ns_to_time
+    from builtin_interfaces.msg import Time
+
+    g = make_graph({"scale_source": "odometry", "scale_odometry_type": kind, "scale_timeout_s": 0.2, "max_gap_s": 5.0})
+    msg_type = Odometry if kind == "odometry" else TwistStamped
+    pub = g.io.create_publisher(msg_type, "/speed", 10)
+    wait_until(lambda: pub.get_subscription_count() >= 1, 5.0, "the speed subscription")
+    run_frames(g, frames[:1])
+    speed = msg_type()
+    speed.header.stamp = ns_to_time(T0_NS + DT_NS, Time)
+    twist = speed.twist.twist if kind == "odometry" else speed.twist
+    twist.linear.x = 2.0  # m/s
+    pub.publish(speed)
+    wait_until(lambda: g.node._scale._speed is not None, 5.0, "the speed message")
+    run_frames(g, frames[1:2], start=1, received_before=1)
+    p = wait_odom(g, 1)[0].pose.pose.position
+    assert np.linalg.norm([p.x, p.y, p.z]) == pytest.approx(0.2, abs=1e-6)  # 2 m/s * 0.1 s
+    run_frames(g, frames[2:3], start=20, received_before=2)  # 1.9 s later: speed stamp too old
+    assert g.counter("no_scale") == 1
