@@ -78,7 +78,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     for cam in cams:
         for r in benchmark(args.frames, cam):
             print(f"{r.scene:9s} {r.camera:9s} {r.width}x{r.height}: render {r.render_fps:5.1f} fps, "
-                  f"with sensor effects {r.full_fps:5.1f} fps")
+                  f"with sensor effects {r.full_fps:5.1f} fps; CPU {r.cpu_ms_per_frame:5.1f} ms/frame")
     return 0
 
 

@@ -21,7 +21,8 @@ MAX_PNG_BYTES = 500_000
 
 @dataclass(frozen=True)
 class BenchResult:
-    """Frames per second of the renderer (``render_fps``: geometry + texture) and with sensor effects."""
+    """Wall-clock frames per second of the renderer (``render_fps``: geometry + texture), with sensor
+    effects (``full_fps``), and process CPU time per rendered frame (ms, all threads)."""
 
     scene: str
     camera: str
@@ -29,6 +30,7 @@ class BenchResult:
     height: int
     render_fps: float
     full_fps: float
+    cpu_ms_per_frame: float
 
 
 def benchmark(frames: int = 20, camera: CameraSpec | None = None, seed: int = 0) -> list[BenchResult]:
@@ -43,13 +45,15 @@ def benchmark(frames: int = 20, camera: CameraSpec | None = None, seed: int = 0)
         poses = traj.poses(np.linspace(0.0, 10.0, frames))
         renderer.render(poses[0])  # warm-up
         t0 = time.perf_counter()
+        c0 = time.process_time()
         results = [renderer.render(T) for T in poses]
         t1 = time.perf_counter()
+        cpu = time.process_time() - c0
         rng = np.random.default_rng(seed)
         for res in results:
             renderer.to_uint8(res.radiance, Photometric(), rng)
         t2 = time.perf_counter()
-        out.append(BenchResult(kind, name, cam.width, cam.height, frames / (t1 - t0), frames / (t2 - t0)))
+        out.append(BenchResult(kind, name, cam.width, cam.height, frames / (t1 - t0), frames / (t2 - t0), 1e3 * cpu / frames))
     return out
 
 

@@ -53,11 +53,11 @@ class Photometric:
 
 @dataclass
 class RenderResult:
-    """Radiance (H, W) float32 in [0, ~1.5], depth (H, W) float32 metres (optical Z), face id (H, W) int32."""
+    """Radiance (H, W) float32 in [0, ~1.5], depth (H, W) float32 metres (optical Z), face id (H, W) int16."""
 
     radiance: F32
     depth: F32
-    face: npt.NDArray[np.int32]
+    face: npt.NDArray[np.int16]
 
 
 class Renderer:
@@ -69,7 +69,10 @@ class Renderer:
         rays = camera.pixel_rays
         self._rx = np.ascontiguousarray(rays[..., 0], dtype=np.float32)
         self._ry = np.ascontiguousarray(rays[..., 1], dtype=np.float32)
-        self._ray_norm = np.sqrt(self._rx**2 + self._ry**2 + 1.0).astype(np.float32)
+        ray_norm = np.sqrt(self._rx**2 + self._ry**2 + 1.0)
+        # footprint = t |ray| / f / cos(incidence), cos = |d_n| / |ray|, clamped at 0.25 (grazing angles)
+        self._footprint_k = (ray_norm**2 / np.sqrt(camera.fx * camera.fy)).astype(np.float32)
+        self._min_cos_norm = (0.25 * ray_norm).astype(np.float32)
         self._x_range = (float(self._rx.min()), float(self._rx.max()))
         self._y_range = (float(self._ry.min()), float(self._ry.max()))
         self._lo = np.array([b.lo for b in scene.boxes], np.float64)
@@ -81,8 +84,6 @@ class Renderer:
         v, u = np.mgrid[0 : camera.height, 0 : camera.width].astype(np.float32)
         r2 = ((u - camera.cx) ** 2 + (v - camera.cy) ** 2) / (camera.cx**2 + camera.cy**2)
         self._r2 = r2.astype(np.float32)
-        # pixel footprint (radians-ish) for mip level selection: 1 / focal, with the ray's obliquity
-        self._pix_angle = np.float32(1.0 / np.sqrt(camera.fx * camera.fy))
 
     # ------------------------------------------------------------------ geometry
     def _pixel_rect(self, corners_cam: FloatArray) -> tuple[int, int, int, int] | None:
@@ -116,23 +117,26 @@ class Renderer:
             return None
         return (r0, r1, c0, c1)
 
-    def cast(self, T_world_cam: npt.ArrayLike) -> tuple[F32, npt.NDArray[np.int32], list[F32]]:
+    def cast(self, T_world_cam: npt.ArrayLike) -> tuple[F32, npt.NDArray[np.int16], list[F32]]:
         """Ray parameter t (= optical Z depth, metres), global face id and world ray directions per pixel."""
         T = np.asarray(T_world_cam, dtype=np.float64)
         R, o = T[:3, :3], T[:3, 3]
+        R32 = R.astype(np.float32)
         rx, ry = self._rx, self._ry
-        d = [(R[i, 0] * rx + R[i, 1] * ry + R[i, 2]).astype(np.float32) for i in range(3)]
-        with np.errstate(divide="ignore"):
-            inv = [np.float32(1.0) / np.where(np.abs(di) < 1e-12, np.float32(1e-12), di) for di in d]
+        d = [R32[i, 0] * rx + R32[i, 1] * ry + R32[i, 2] for i in range(3)]
+        for di in d:  # exact zeros would give 0 * inf = nan in the slab test
+            di[di == 0] = np.float32(1e-12)
+        inv = [np.float32(1.0) / di for di in d]
         pos = [di > 0 for di in d]
-        # enclosing box: exit distance
+        pos8 = [pk.view(np.int8) for pk in pos]
+        # face offset 2 * axis + side of the face a ray *enters* through along each axis (side 1 = upper bound)
+        enter = [np.int8(2 * k + 1) - pos8[k] for k in range(3)]
+        # enclosing box: exit distance, leaving through the upper face when travelling towards +axis
         lo, hi = self._lo[0], self._hi[0]
         t_axis = [np.where(pos[k], np.float32(hi[k] - o[k]), np.float32(lo[k] - o[k])) * inv[k] for k in range(3)]
         t = np.minimum(np.minimum(t_axis[0], t_axis[1]), t_axis[2])
-        face = np.where(
-            t == t_axis[0], pos[0].astype(np.int32),
-            np.where(t == t_axis[1], 2 + pos[1].astype(np.int32), 4 + pos[2].astype(np.int32)),
-        ).astype(np.int32)
+        face = np.where(t == t_axis[0], pos8[0], np.where(t == t_axis[1], pos8[1] + np.int8(2), pos8[2] + np.int8(4)))
+        face = face.astype(np.int16)
         corners_cam = (self._corners - o) @ R  # (B, 8, 3): R^T (p - o)
         for b in range(1, len(self._lo)):
             rect = self._pixel_rect(corners_cam[b])
@@ -140,31 +144,26 @@ class Renderer:
                 continue
             r0, r1, c0, c1 = rect
             sl = (slice(r0, r1), slice(c0, c1))
-            tn = None
-            tf = None
-            axis_of = None
+            tn = tf = f = None
             for k in range(3):
                 ik = inv[k][sl]
                 a = np.float32(self._lo[b, k] - o[k]) * ik
                 c = np.float32(self._hi[b, k] - o[k]) * ik
                 t1 = np.minimum(a, c)
                 t2 = np.maximum(a, c)
-                if tn is None:
-                    tn, tf, axis_of = t1, t2, np.zeros(t1.shape, np.int32)
+                if tn is None or tf is None or f is None:
+                    tn, tf, f = t1, t2, enter[k][sl]
                 else:
-                    axis_of = np.where(t1 > tn, np.int32(k), axis_of)
+                    f = np.where(t1 > tn, enter[k][sl], f)
                     tn = np.maximum(tn, t1)
                     tf = np.minimum(tf, t2)
-            assert tn is not None and tf is not None and axis_of is not None
+            assert tn is not None and tf is not None and f is not None
             t_sub = t[sl]
             hit = (tn <= tf) & (tn > 0) & (tn < t_sub)
             if not hit.any():
                 continue
-            # entering face: side 1 (upper bound) when the ray travels towards -axis
-            neg = np.where(axis_of == 0, ~pos[0][sl], np.where(axis_of == 1, ~pos[1][sl], ~pos[2][sl]))
-            f = (6 * b + 2 * axis_of + neg).astype(np.int32)
             np.copyto(t_sub, tn, where=hit)
-            np.copyto(face[sl], f, where=hit)
+            np.copyto(face[sl], f + np.int16(6 * b), where=hit)
         return t, face, d
 
     # ------------------------------------------------------------------ shading
@@ -174,22 +173,21 @@ class Renderer:
         o = T[:3, 3]
         t, face, d = self.cast(T)
         ft = self.scene.face_table
-        axis = (face % 6) // 2
+        axis = np.take(ft["axis"], face)
+        is0, is2 = axis == 0, axis == 2
         p = [np.float32(o[k]) + t * d[k] for k in range(3)]
-        u = np.where(axis == 0, p[1], p[0])
-        v = np.where(axis == 2, p[1], p[2])
-        inv_texel = ft["inv_texel"][face]
-        tu = u * inv_texel + ft["off_u"][face]
-        tv = v * inv_texel + ft["off_v"][face]
-        # mip level: footprint of a pixel on the surface in texels (distance / cos(incidence) / f)
-        dn = np.where(axis == 0, d[0], np.where(axis == 1, d[1], d[2]))
-        dist = t * self._ray_norm
-        cos_inc = np.maximum(np.abs(dn) / self._ray_norm, np.float32(0.25))
-        footprint = dist * self._pix_angle / cos_inc * inv_texel
-        lod = np.log2(np.maximum(footprint, np.float32(1e-6)))
-        tex = self.scene.atlas.sample(ft["texture"][face], tu, tv, lod)
-        radiance = tex * ft["brightness"][face]
-        return RenderResult(radiance=radiance.astype(np.float32), depth=t, face=face)
+        u = np.where(is0, p[1], p[0])
+        v = np.where(is2, p[1], p[2])
+        dn = np.where(is0, d[0], np.where(is2, d[2], d[1]))
+        inv_texel = np.take(ft["inv_texel"], face)
+        tu = u * inv_texel + np.take(ft["off_u"], face)
+        tv = v * inv_texel + np.take(ft["off_v"], face)
+        # mip level: pixel footprint on the surface in texels = distance / f / cos(incidence) / texel size
+        footprint = t * self._footprint_k * inv_texel / np.maximum(np.abs(dn), self._min_cos_norm)
+        lod = np.log2(footprint)
+        tex = self.scene.atlas.sample(np.take(ft["texture"], face), tu, tv, lod)
+        radiance = tex * np.take(ft["brightness"], face)
+        return RenderResult(radiance=radiance, depth=t, face=face)
 
     def render_radiance(self, T_world_cams: list[FloatArray]) -> RenderResult:
         """Average radiance over several poses (motion blur); depth and faces of the middle pose."""
@@ -215,7 +213,7 @@ class Renderer:
             img = img + sigma * rng.standard_normal(img.shape, dtype=np.float32)
         return np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
-    def colorize(self, gray: npt.NDArray[np.uint8], face: npt.NDArray[np.int32]) -> npt.NDArray[np.uint8]:
+    def colorize(self, gray: npt.NDArray[np.uint8], face: npt.NDArray[np.int16]) -> npt.NDArray[np.uint8]:
         """BGR image (H, W, 3) from a mono8 rendering: the grey value times the face's tint."""
         tint = self.scene.face_table["tint"][face]
         return np.clip(gray[..., None].astype(np.float32) * tint, 0, 255).astype(np.uint8)

@@ -78,8 +78,11 @@ class Scene:
         if not self.boxes or not self.boxes[0].inside or any(b.inside for b in self.boxes[1:]):
             raise ValueError("boxes[0] must be the single enclosing box (inside=True)")
         styles = [f for b in self.boxes for f in b.faces]
+        if len(styles) > np.iinfo(np.int16).max:
+            raise ValueError(f"{len(self.boxes)} boxes are too many: face ids must fit in int16")
         self.face_table = {
             "texture": np.array([s.texture for s in styles], np.float32),
+            "axis": np.array([(i % 6) // 2 for i in range(len(styles))], np.int8),
             "inv_texel": np.array([1.0 / s.texel_m for s in styles], np.float32),
             "texel_m": np.array([s.texel_m for s in styles], np.float32),
             "off_u": np.array([s.offset[0] for s in styles], np.float32),

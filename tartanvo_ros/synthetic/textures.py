@@ -166,22 +166,28 @@ class TextureAtlas:
         """Number of mip levels."""
         return len(self.scale)
 
-    def _sample_level(self, level: npt.NDArray[np.intp], tex_id: F32, uu: F32, vv: F32) -> F32:
-        """Bilinear sample of per-pixel mip ``level`` at wrapped level-0 texel coordinates."""
-        sc = self.scale[level]
-        mx = (uu + np.float32(0.5)) * sc + (self.x_offset[level] + np.float32(PAD - 0.5))
-        my = (vv + np.float32(0.5)) * sc + (tex_id * self.row_pitch[level] + np.float32(PAD - 0.5))
-        return cv2.remap(self.image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-
     def sample(self, tex_id: F32, u: F32, v: F32, lod: F32) -> F32:
-        """Trilinear sample at level-0 texel coordinates ``(u, v)`` (any real values, wrapped); ``lod`` in levels."""
+        """Trilinear sample of textures ``tex_id`` (float32 indices) at level-0 texel coords (wrapped), ``lod`` in levels."""
         size = np.float32(self.size)
-        uu = u - np.floor(u / size) * size
-        vv = v - np.floor(v / size) * size
-        lod = np.clip(lod, np.float32(0.0), np.float32(self.n_levels - 1))
-        lo = lod.astype(np.intp)
+        pad = np.float32(PAD)
+        uu = u - np.floor(u * np.float32(1.0 / self.size)) * size + np.float32(0.5)
+        vv = v - np.floor(v * np.float32(1.0 / self.size)) * size + np.float32(0.5)
+        lod = np.minimum(np.maximum(lod, np.float32(0.0)), np.float32(self.n_levels - 1))
+        lo = np.floor(lod)
         frac = lod - lo
-        a = self._sample_level(lo, tex_id, uu, vv)
-        hi = np.minimum(lo + 1, self.n_levels - 1)
-        b = self._sample_level(hi, tex_id, uu, vv)
-        return a + frac * (b - a)
+        # level l: scale 2^-l, column offset sum_{j<l} (size 2^-j + 2 PAD), row pitch size 2^-l + 2 PAD
+        sc = np.exp2(-lo)
+        x_off = size * (np.float32(2.0) - np.float32(2.0) * sc) + np.float32(2 * PAD) * lo
+        out = None
+        for _ in range(2):
+            mx = uu * sc + (x_off + (pad - np.float32(0.5)))
+            my = vv * sc + (tex_id * (size * sc + np.float32(2 * PAD)) + (pad - np.float32(0.5)))
+            sampled = cv2.remap(self.image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            if out is None:
+                out = sampled
+                x_off = x_off + size * sc + np.float32(2 * PAD)
+                sc = sc * np.float32(0.5)
+            else:
+                out = out + frac * (sampled - out)
+        assert out is not None
+        return out
