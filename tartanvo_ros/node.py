@@ -25,7 +25,7 @@ from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry, Path
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -424,16 +424,23 @@ class TartanVONode(Node):
 def main(args: Optional[List[str]] = None) -> int:
     """Run the node until Ctrl-C / SIGTERM (exit 0); exit 1 if it cannot start (reason logged)."""
     rclpy.init(args=args)
+    executor = SingleThreadedExecutor()
     node: Optional[TartanVONode] = None
     try:
         node = TartanVONode()
-        rclpy.spin(node)
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as exc:
         rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
         return 1
+    except Exception:
+        if rclpy.ok():
+            raise
+        # a signal shut the context down while the node was starting: a normal exit
     finally:
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -33,3 +33,9 @@ def test_default_config_lists_every_parameter_with_its_default():
 
 def test_launch_file_compiles(tmp_path):
     py_compile.compile(str(REPO / "launch" / "tartanvo.launch.py"), cfile=str(tmp_path / "launch.pyc"), doraise=True)
+
+
+def test_readme_section_documents_every_parameter():
+    text = (REPO / "tartanvo_ros" / "node_README_section.md").read_text()
+    missing = [p.name for p in PARAMS if f"| `{p.name}` |" not in text]
+    assert not missing, f"parameters missing from the README table: {missing}"

@@ -145,3 +145,16 @@ def test_node_process_refuses_to_start_without_a_usable_model(tmp_path, case):
     expected = {"missing_file": str(tmp_path / "absent.pt"), "cuda_without_cuda": "no CUDA device",
                 "bundled_default_missing": "tartanvo_ros_default.pt"}[case]
     assert expected in out
+
+
+def test_node_process_exits_cleanly_on_sigterm(tmp_path):
+    proc = start_node(["-p", f"checkpoint:={random_checkpoint(tmp_path)}", "-p", "num_threads:=1"], FAIL_DOMAIN)
+    io = Io(FAIL_DOMAIN)
+    try:
+        wait_until(lambda: io.node.count_publishers("/tartanvo/odom") >= 1 or proc.poll() is not None, STARTUP_S, "the node")
+    finally:
+        io.close()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+        out = proc.communicate(timeout=30)[0]
+    assert proc.returncode == 0 and "Traceback" not in out, out
