@@ -29,7 +29,6 @@ from tartanvo_ros.replay.harness import (
     TopicChoice,
     list_topics,
     load_ground_truth,
-    offline_runner,
     replay,
 )
 from tartanvo_ros.replay.results import staged_dir, write_failure
@@ -185,14 +184,19 @@ def _offline_runner(args: argparse.Namespace, checkpoint: Path, details: dict[st
 
     from tartanvo_ros.checkpoint import load_checkpoint
     from tartanvo_ros.pipeline import PipelineConfig, VOSession
-    from tartanvo_ros.replay.offline import PipelineMotion
+    from tartanvo_ros.replay.offline import PipelineMotion, run_offline
 
     torch.set_num_threads(args.threads)
     model = load_checkpoint(checkpoint, device=args.device, matcher=args.matcher)
-    session = VOSession(model, PipelineConfig(device=args.device, motion=args.motion))
+    config = PipelineConfig(device=args.device, motion=args.motion)
     meta = model.metadata
     details["checkpoint"] = f"{checkpoint} (matcher {meta.matcher}, trained on {meta.trained_on})"
-    return offline_runner(PipelineMotion(session), args.scale_m)
+
+    def run(frames: Any, max_frames: Optional[int], progress: Any) -> Any:
+        source = PipelineMotion(VOSession(model, config))  # a fresh session per recording
+        return run_offline(frames, source, scale_m=args.scale_m, max_frames=max_frames, progress=progress)
+
+    return run
 
 
 def _unique_names(inputs: Sequence[Path]) -> list[str]:

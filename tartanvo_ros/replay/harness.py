@@ -28,7 +28,7 @@ from tartanvo_ros.replay.recording import (
     open_recording,
     pick_topic,
 )
-from tartanvo_ros.replay.results import details_markdown, staged_dir, write_odometry_bag, write_scored
+from tartanvo_ros.replay.results import check_replaceable, details_markdown, staged_dir, write_odometry_bag, write_scored
 from tartanvo_ros.replay.scoring import AssociationConfig, score
 from tartanvo_ros.replay.trajectories import (
     PoseSeries,
@@ -178,6 +178,7 @@ def replay(
     run_details: Optional[dict[str, Any]] = None,
 ) -> dict[str, Any]:
     """Replay ``path`` with ``runner`` and write the results folder ``out``; returns the metrics written."""
+    check_replaceable(out)
     inputs = open_inputs(path, choice, gt)
     total = inputs.frame_count if max_frames is None else min(max_frames, inputs.frame_count)
     tick: Optional[Progress] = None if progress is None else (lambda n: progress(n, total))

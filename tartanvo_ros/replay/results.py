@@ -51,14 +51,19 @@ def _is_replaceable(path: Path) -> bool:
     return not names or any(m in names for m in RESULT_MARKERS)
 
 
+def check_replaceable(out: Path) -> None:
+    """Raise :class:`OutputError` if ``out`` exists and is not empty nor a results folder of this harness."""
+    if not _is_replaceable(out):
+        raise OutputError(f"refusing to replace {out}: it exists and is not a tartanvo-replay results folder")
+
+
 @contextlib.contextmanager
 def staged_dir(out: Path) -> Iterator[Path]:
     """A hidden temp folder next to ``out`` that replaces ``out`` when the block succeeds; removed on error.
 
     Refuses to replace an existing non-empty folder that is not a results folder.
     """
-    if not _is_replaceable(out):
-        raise OutputError(f"refusing to replace {out}: it exists and is not a tartanvo-replay results folder")
+    check_replaceable(out)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))

@@ -103,6 +103,8 @@ def score(
         est, ref = _reference_at(estimate, gt.trajectory, config)
     except ValueError as exc:
         raise NoOverlapError(f"no time overlap with the ground truth ({config.describe()}): {exc}; {spans}") from None
+    if len(est) == 0:
+        raise NoOverlapError(f"no time overlap with the ground truth ({config.describe()}); {spans}")
     if len(est) < MIN_POSES:
         raise NoOverlapError(f"too few poses: {len(est)} associated with the ground truth ({config.describe()}); {spans}")
     if gt.position_only:

@@ -1,0 +1,117 @@
+"""The CLI running the real pipeline (random weights: plumbing only), its outputs, batch mode, offline == live."""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from replay_support import offset_args, random_checkpoint, recordings  # noqa: F401 - fixtures
+from tartanvo_ros.evaluation.io import read_tum
+from tartanvo_ros.replay.cli import main
+from tartanvo_ros.synthetic.euroc import EUROC_T_BS_CAM0
+
+OFFSET = [str(v) for v in offset_args(EUROC_T_BS_CAM0)]
+REQUIRED_KEYS = (
+    "ate_sim3_rmse_m", "ate_oracle_rmse_m", "rpe_trans_rmse_m", "rpe_rot_rmse_deg", "path_length_m",
+    "frames_total", "frames_tracked", "runtime_s",
+)
+
+
+def _run(args: list[str]) -> int:
+    return main([*args, "--quiet", "--threads", "1"])
+
+
+@pytest.fixture(scope="module")
+def offline_run(recordings, random_checkpoint, tmp_path_factory):
+    out = tmp_path_factory.mktemp("offline") / "out"
+    assert _run([str(recordings["mcap"]), "--out", str(out), "--checkpoint", str(random_checkpoint), "--gt-offset", *OFFSET,
+                 "--max-frames", "10"]) == 0
+    return out
+
+
+def test_outputs_are_complete(offline_run):
+    names = {p.name for p in offline_run.iterdir()}
+    assert names == {"estimate_tum.txt", "groundtruth_tum.txt", "metrics.json", "summary.md", "trajectory.png", "bag"}
+    metrics = json.loads((offline_run / "metrics.json").read_text())
+    for key in REQUIRED_KEYS:
+        assert isinstance(metrics[key], (int, float)), key
+    assert metrics["frames_total"] == metrics["frames_tracked"] == 10
+    assert metrics["run"]["mode"] == "offline (in-process pipeline)"
+    assert "random init (test)" in metrics["run"]["checkpoint"]
+    summary = (offline_run / "summary.md").read_text()
+    assert re.search(r"^\| ATE RMSE, Sim\(3\) aligned \(m\) \| \d+\.\d{3} \|$", summary, re.MULTILINE)
+    assert (offline_run / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p for p in offline_run.parent.iterdir() if p.name.startswith(".")]  # no staging left behind
+
+
+def test_output_bag_holds_odometry_and_ground_truth(offline_run):
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([offline_run / "bag"]) as reader:
+        counts = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+        odom = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages([c for c in reader.connections
+                                                                                        if c.topic == "/tartanvo/odom"])]
+    assert counts == {
+        "/tartanvo/odom": ("nav_msgs/msg/Odometry", 10),
+        "/tartanvo/odom_aligned": ("nav_msgs/msg/Odometry", 10),
+        "/groundtruth/odom": ("nav_msgs/msg/Odometry", 10),
+    }
+    assert (odom[0].header.frame_id, odom[0].child_frame_id) == ("odom", "base_link")
+    # unit steps along the camera's motion: the base_link odometry moves ~1 unit per frame
+    p = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z] for m in odom])
+    np.testing.assert_allclose(np.linalg.norm(np.diff(p, axis=0), axis=1), 1.0, atol=1e-9)
+
+
+def test_ate_agrees_with_evo_on_the_written_files(offline_run):
+    from evo.core import metrics as evo_metrics
+    from evo.tools import file_interface
+
+    ref = file_interface.read_tum_trajectory_file(str(offline_run / "groundtruth_tum.txt"))
+    est = file_interface.read_tum_trajectory_file(str(offline_run / "estimate_tum.txt"))
+    est.align(ref, correct_scale=True)
+    ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+    ape.process_data((ref, est))
+    ours = json.loads((offline_run / "metrics.json").read_text())["ate_sim3_rmse_m"]
+    assert ape.get_statistic(evo_metrics.StatisticsType.rmse) == pytest.approx(ours, rel=1e-6, abs=1e-9)
+
+
+def test_scoring_the_output_bag_reproduces_the_ate(offline_run, recordings, tmp_path):
+    """Score mode on the Odometry topic of the results bag (base_link poses): same ATE after Sim(3)."""
+    code = main(["score", str(offline_run / "bag"), "--est-topic", "/tartanvo/odom", "--gt", str(recordings["mcap"]),
+                 "--gt-offset", *OFFSET, "--out", str(tmp_path / "s"), "--names", "bag", "--recording", "rec"])
+    assert code == 0
+    scored = json.loads((tmp_path / "s" / "rec" / "bag" / "metrics.json").read_text())
+    replayed = json.loads((offline_run / "metrics.json").read_text())
+    assert scored["ate_sim3_rmse_m"] == pytest.approx(replayed["ate_sim3_rmse_m"], rel=1e-6)
+
+
+def test_batch_gives_one_table_over_recordings(recordings, random_checkpoint, tmp_path):
+    out = tmp_path / "batch"
+    code = _run(["batch", str(recordings["sqlite3"]), str(recordings["euroc_folder"]), "--out", str(out),
+                 "--checkpoint", str(random_checkpoint), "--max-frames", "5", "--min-poses", "3", "--name", "rand"])
+    assert code == 0
+    table = (out / "comparison.md").read_text()
+    assert "| system | bag_sqlite3 | euroc |" in table
+    # the sqlite3 bag has body-frame Vicon without --gt-offset; both are scored, the row holds numbers
+    assert re.search(r"^\| rand \| \*\*\d+\.\d+\*\* \| \*\*\d+\.\d+\*\* \|$", table, re.MULTILINE)
+    for rec in ("bag_sqlite3", "euroc"):
+        assert json.loads((out / rec / "metrics.json").read_text())["frames_total"] == 5
+
+
+def test_offline_and_live_give_the_same_trajectory(recordings, random_checkpoint, offline_run, tmp_path, monkeypatch):
+    """Live: the CLI spawns tartanvo_node, publishes each frame after the previous one was handled."""
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("ROS_DOMAIN_ID", "91")
+    out = tmp_path / "live"
+    assert _run([str(recordings["mcap"]), "--out", str(out), "--checkpoint", str(random_checkpoint), "--gt-offset", *OFFSET,
+                 "--max-frames", "10", "--live"]) == 0
+    live = read_tum(out / "estimate_tum.txt")
+    offline = read_tum(offline_run / "estimate_tum.txt")
+    np.testing.assert_array_equal(live.stamps_ns, offline.stamps_ns)
+    np.testing.assert_allclose(live.poses, offline.poses, atol=1e-5)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["frames_dropped"] == 0 and metrics["frames_tracked"] == 10
+    assert metrics["run"]["mode"] == "live (tartanvo_node, lockstep)"
