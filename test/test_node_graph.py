@@ -395,3 +395,59 @@ def test_scale_from_wheel_odometry_speed_times_dt(make_graph, frames, kind):
     assert np.linalg.norm([p.x, p.y, p.z]) == pytest.approx(0.2, abs=1e-6)  # 2 m/s * 0.1 s
     run_frames(g, frames[2:3], start=20, received_before=2)  # 1.9 s later: speed stamp too old
     assert g.counter("no_scale") == 1
+
+
+class _FakeTf2:
+    """Stand-in for tf2_ros (not installable here): records broadcasts, serves one camera transform."""
+
+    sent: list = []
+    camera_frame = "camera_optical_frame"
+
+    class Buffer:
+        def lookup_transform(self, target: str, source: str, when: Any, timeout: Any = None) -> Any:
+            from geometry_msgs.msg import TransformStamped
+
+            from msg_adapters.rotations import quat_xyzw_from_matrix
+            from tartanvo_ros.geometry import R_BASE_OPTICAL, matrix_from_rotvec
+
+            if (target, source) != ("base_link", _FakeTf2.camera_frame):
+                raise LookupError(f"no transform {target} <- {source}")
+            tf = TransformStamped()
+            q = quat_xyzw_from_matrix(matrix_from_rotvec([0, 0, math.pi / 2]) @ R_BASE_OPTICAL)  # camera looks left
+            tf.transform.rotation.x, tf.transform.rotation.y, tf.transform.rotation.z, tf.transform.rotation.w = q
+            return tf
+
+    class TransformListener:
+        def __init__(self, buffer: Any, node: Any, spin_thread: bool = False) -> None:
+            self.buffer = buffer
+
+    class TransformBroadcaster:
+        def __init__(self, node: Any) -> None:
+            pass
+
+        def sendTransform(self, tf: Any) -> None:  # noqa: N802 - tf2_ros API name
+            _FakeTf2.sent.append(tf)
+
+
+@pytest.mark.parametrize("camera_frame", ["camera_optical_frame", "unknown_frame"])
+def test_tf_extrinsic_lookup_and_broadcast_when_tf2_ros_is_importable(make_graph, frames, monkeypatch, camera_frame):
+    import tartanvo_ros.node as node_module
+    from tartanvo_ros.geometry import make_transform
+
+    monkeypatch.setattr(node_module, "tf2_ros", _FakeTf2)
+    monkeypatch.setattr(_FakeTf2, "sent", [])
+    monkeypatch.setattr(_FakeTf2, "camera_frame", camera_frame)
+    g = make_graph()
+    real = g.node._session.process
+    forward = make_transform(np.eye(3), [0.0, 0.0, 1.0])
+    g.node._session.process = lambda bgr, stamp, k: None if real(bgr, stamp, k) is None else _stub_motion(forward)
+    run_frames(g, frames[:2])
+    p = wait_odom(g, 1)[0].pose.pose.position
+    if camera_frame == "camera_optical_frame":  # extrinsic from TF: the camera looks along base +y
+        assert p.y == pytest.approx(1.0) and abs(p.x) < 1e-9
+    else:  # lookup failed: camera_to_base parameter (looks along base +x)
+        assert p.x == pytest.approx(1.0) and abs(p.y) < 1e-9
+    assert len(_FakeTf2.sent) == 1
+    tf = _FakeTf2.sent[0]
+    assert (tf.header.frame_id, tf.child_frame_id) == ("odom", "base_link")
+    assert (tf.transform.translation.x, tf.transform.translation.y) == pytest.approx((p.x, p.y))
