@@ -55,3 +55,8 @@ def test_motion_blur_and_exposure_drift() -> None:
     assert grad(b[1]) < grad(a[1])
     gains = [sharp.gain(t) for t in np.linspace(0, 20, 50)]
     assert 0.75 < min(gains) < max(gains) < 1.25 and max(gains) - min(gains) > 0.1
+
+
+def test_car_drive_longer_than_the_road_is_refused() -> None:
+    with pytest.raises(ValueError, match="does not fit"):
+        make_trajectory("car", build_scene("outdoor", 0), 1, 80.0)

@@ -99,9 +99,10 @@ def write_montages(out_dir: str | Path, seed: int = 0) -> list[Path]:
         scene = build_scene(kind, seed)
         cam = cams[kind]
         renderer = Renderer(scene, cam)
-        traj = make_trajectory(traj_kind, scene, seed + 1, 60.0, level)
+        duration = 40.0 if traj_kind == "car" else 60.0
+        traj = make_trajectory(traj_kind, scene, seed + 1, duration, level)
         tiles = []
-        for i, t in enumerate(np.linspace(0.0, 50.0, 6)):
+        for i, t in enumerate(np.linspace(0.0, duration - 10.0, 6)):
             res = renderer.render(traj.pose(t))
             img = renderer.to_uint8(res.radiance, Photometric(gain=1.0 + 0.2 * np.sin(t)), rng)
             tiles.append(_label(img, f"{kind} {traj.kind} t={t:.0f}s"))

@@ -90,8 +90,9 @@ def iter_training_pairs(
         renderer = renderers[rkey]
         cam = renderer.camera
         level = str(rng.choice(["easy", "medium", "difficult"]))
-        traj = make_trajectory(traj_kind, scene, int(rng.integers(1 << 31)), 60.0, level)
-        t0 = float(rng.uniform(0.0, 38.0 if traj_kind == "car" else 50.0))  # the street is 400 m long
+        duration = 40.0 if traj_kind == "car" else 60.0  # the street is 400 m long
+        traj = make_trajectory(traj_kind, scene, int(rng.integers(1 << 31)), duration, level)
+        t0 = float(rng.uniform(0.0, duration - 2.0))
         gap = int(rng.integers(1, max_gap + 1))
         T1, T2 = traj.pose(t0), traj.pose(t0 + gap / frame_rate_hz)
         a, b = renderer.render(T1), renderer.render(T2)

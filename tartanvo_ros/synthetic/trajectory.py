@@ -225,6 +225,11 @@ def car_trajectory(scene: Scene, seed: int, duration: float, speed: float = 8.0)
     rng = np.random.default_rng(seed)
     var = _sines(rng, 2, 0.15 * speed, 0.2)
     s0 = rng.uniform(5.0, 20.0)
+    _, _, length = _smooth_path(scene.path_xy, scene.path_closed)
+    if s0 + 1.15 * speed * (duration + 1.0) > length:
+        raise ValueError(
+            f"a {duration:.0f} s drive at {speed} m/s does not fit the {length:.0f} m road of scene {scene.kind!r}"
+        )
 
     def arc_len(t: FloatArray) -> FloatArray:
         a, w, ph = var
