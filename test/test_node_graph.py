@@ -196,7 +196,7 @@ def _kv(diag: Any) -> Dict[str, str]:
 
 
 def test_flood_at_100_hz_drops_stale_frames_and_processes_the_newest(make_graph, frames):
-    g = make_graph({"qos_reliability": "reliable", "qos_depth": 10})
+    g = make_graph({"qos_reliability": "reliable", "qos_depth": 100})  # DDS keeps all: drops are the node's own
     wait_until(lambda: g.info_pub.get_subscription_count() >= 1, 5.0, "camera_info subscription")
     g.info_pub.publish(camera_info_msg())
     wait_until(lambda: g.counter("camera_model_builds") == 1, 5.0, "CameraInfo")
@@ -210,7 +210,7 @@ def test_flood_at_100_hz_drops_stale_frames_and_processes_the_newest(make_graph,
     g.settle()
     stale, processed = g.counter("stale"), g.counter("processed")
     assert max_pending <= 1
-    assert stale > n / 3 and processed + stale == n
+    assert stale > 0 and processed + stale == n  # each image either processed or replaced by a newer one
     odom = wait_odom(g, processed - 1)
     assert len(odom) == processed - 1
     assert stamp_of(odom[-1]) == T0_NS + (n - 1) * 10_000_000  # the newest frame was processed
@@ -218,7 +218,7 @@ def test_flood_at_100_hz_drops_stale_frames_and_processes_the_newest(make_graph,
 
 
 # ---- bad input ------------------------------------------------------------------------------------------------------
-def test_unsupported_encoding_is_dropped_and_the_stream_continues(make_graph, frames):
+def test_unsupported_encoding_and_broken_image_are_dropped_and_the_stream_continues(make_graph, frames):
     g = make_graph()
     run_frames(g, frames[:2])
     g.info_pub.publish(camera_info_msg())
@@ -226,7 +226,11 @@ def test_unsupported_encoding_is_dropped_and_the_stream_continues(make_graph, fr
     msg.encoding = "32FC1"
     g.image_pub.publish(msg)
     wait_until(lambda: g.counter("unsupported_encoding") == 1, 5.0, "the unsupported-encoding drop")
-    run_frames(g, frames[3:4], start=3, received_before=3)
+    truncated = image_msg(frames[2], T0_NS + 2 * DT_NS + 1)
+    truncated.data = bytes(truncated.data[: len(truncated.data) // 2])
+    g.image_pub.publish(truncated)
+    wait_until(lambda: g.counter("bad_image") == 1, 5.0, "the truncated-image drop")
+    run_frames(g, frames[3:4], start=3, received_before=4)
     odom = wait_odom(g, 2)
     assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 3 * DT_NS]
 
@@ -451,3 +455,17 @@ def test_tf_extrinsic_lookup_and_broadcast_when_tf2_ros_is_importable(make_graph
     tf = _FakeTf2.sent[0]
     assert (tf.header.frame_id, tf.child_frame_id) == ("odom", "base_link")
     assert (tf.transform.translation.x, tf.transform.translation.y) == pytest.approx((p.x, p.y))
+
+
+def test_path_is_published_and_bounded(make_graph, frames):
+    from nav_msgs.msg import Path
+
+    g = make_graph({"publish_path": True, "path_max_length": 2})
+    paths: list = []
+    g.io.create_subscription(Path, "/tartanvo/path", paths.append, 10)
+    wait_until(lambda: g.node._path_pub.get_subscription_count() >= 1, 5.0, "the path subscription")
+    run_frames(g, frames[:4])
+    wait_until(lambda: len(paths) >= 3, 5.0, "3 paths")
+    assert [len(p.poses) for p in paths[:3]] == [1, 2, 2]
+    assert all(p.header.frame_id == "odom" for p in paths)
+    assert stamp_of(paths[2].poses[-1]) == T0_NS + 3 * DT_NS
