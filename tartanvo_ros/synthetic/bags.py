@@ -46,9 +46,11 @@ T_INFRA1_T265 = make_transform(R_BASE_OPTICAL.T, [0.0, -0.045, -0.012])
 mounted 45 mm above and 12 mm behind the D435 infra1 camera, looking the same way."""
 
 T265_RATE_HZ = 200.0
+T265_SCALE_ERROR = 0.008
+"""Relative scale error of the reported positions (1 sigma; drawn once per recording)."""
 T265_DRIFT_POS = 0.004
 """Position random-walk density (m / sqrt(s)) of the T265-like reference."""
-T265_DRIFT_YAW = np.radians(0.05)
+T265_DRIFT_YAW = np.radians(0.1)
 """Yaw random-walk density (rad / sqrt(s))."""
 T265_NOISE_POS = 0.001
 """White position noise (m, 1 sigma)."""
@@ -160,8 +162,8 @@ def t265_reference(seq: Sequence, stamps_ns: list[int], seed: int) -> tuple[Floa
     """T265-like odometry: ``T_odom_pose`` (N, 4, 4), linear and angular velocity in ``camera_pose_frame``.
 
     ``odom_frame`` is the gravity-aligned start of the T265: origin at its first pose, z up, x along
-    its initial heading. The reported pose drifts (position random walk ``T265_DRIFT_POS``, yaw random
-    walk ``T265_DRIFT_YAW``) and carries white noise (``T265_NOISE_POS``, ``T265_NOISE_ROT``); the
+    its initial heading. The reported pose drifts (scale error ``T265_SCALE_ERROR``, position random
+    walk ``T265_DRIFT_POS``, yaw random walk ``T265_DRIFT_YAW``) and carries white noise (``T265_NOISE_POS``, ``T265_NOISE_ROT``); the
     velocities are exact plus 1 % noise.
     """
     rng = np.random.default_rng(seed)
@@ -171,6 +173,7 @@ def t265_reference(seq: Sequence, stamps_ns: list[int], seed: int) -> tuple[Floa
     yaw0 = np.arctan2(x_axis[1], x_axis[0])
     T_world_odom = make_transform(matrix_from_rotvec([0.0, 0.0, yaw0]), T_world_pose[0, :3, 3])
     T_odom_pose = se3_inverse(T_world_odom) @ T_world_pose
+    T_odom_pose[:, :3, 3] *= 1.0 + T265_SCALE_ERROR * rng.standard_normal()
     dt = np.diff(t, prepend=t[0])
     drift_p = np.cumsum(rng.standard_normal((len(t), 3)) * T265_DRIFT_POS * np.sqrt(dt)[:, None], axis=0)
     drift_yaw = np.cumsum(rng.standard_normal(len(t)) * T265_DRIFT_YAW * np.sqrt(dt))
