@@ -347,7 +347,7 @@ class TartanVONode(Node):
         k = inflation(est.texture_fraction, est.flow_median_px, est.epipolar_residual_px, est.translation_norm_raw)
         step_cov = step_covariance(self._cov, step_m, k)
         twist_cov = twist_covariance(step_cov, dt_s)
-        pose_cov = propagate_pose_covariance(self._pose_cov, previous[:3, :3], step_cov)
+        pose_cov = propagate_pose_covariance(self._pose_cov, previous[:3, :3], delta[:3, 3], step_cov)
         linear, angular = delta[:3, 3] / dt_s, rotvec_from_matrix(delta[:3, :3]) / dt_s
         if not all(np.all(np.isfinite(a)) for a in (T_odom_base, linear, angular, pose_cov, twist_cov)):
             self._integrator.T_odom_base = previous

@@ -13,10 +13,11 @@ Per step (one image pair) the relative motion gets a diagonal 6x6 covariance ove
     k_norm     = max(1, NORM_REF / max(translation_norm_raw, 1e-6))              tiny raw step: direction ill-defined
 
 Twist covariance = step covariance / dt^2 (the twist is the step divided by dt).
-Pose covariance (odom frame, position and fixed-axis orientation) accumulates the step covariances rotated
-into the odom frame: ``P += blockdiag(R S_t R^T, R S_r R^T)`` with ``R`` = orientation of the previous body.
-It ignores the coupling of heading error into position (so it under-estimates long-range position drift),
-and it only grows, as for any odometry; the node's reset service sets it back to zero.
+Pose covariance (odom frame: position, orientation error about the odom axes) is propagated to first order
+through each composition ``p' = p + R t``, ``R' = R dR`` (R = orientation before the step, t = step translation):
+``P' = F P F^T + G S G^T`` with ``F = [[I, -[R t]x], [0, I]]`` (orientation error moves the new position) and
+``G = blockdiag(R, R)`` (step noise rotated into odom). It only grows, as for any odometry; the node's reset
+service sets it back to zero.
 """
 from __future__ import annotations
 
@@ -74,10 +75,19 @@ def twist_covariance(step_cov: FloatArray, dt_s: float) -> FloatArray:
     return step_cov / (dt_s * dt_s)
 
 
-def propagate_pose_covariance(pose_cov: FloatArray, R_odom_prevbase: FloatArray, step_cov: FloatArray) -> FloatArray:
-    """Pose covariance (6x6, odom frame) after a body-frame step taken at orientation ``R_odom_prevbase`` (3x3)."""
-    rot = np.zeros((6, 6))
-    rot[:3, :3] = R_odom_prevbase
-    rot[3:, 3:] = R_odom_prevbase
-    added = rot @ step_cov @ rot.T
-    return np.asarray(pose_cov + 0.5 * (added + added.T), dtype=np.float64)
+def propagate_pose_covariance(
+    pose_cov: FloatArray, R_odom_prevbase: FloatArray, t_prevbase_currbase: FloatArray, step_cov: FloatArray
+) -> FloatArray:
+    """First-order pose covariance (6x6, odom frame) after composing one body-frame step.
+
+    ``p' = p + R t``, ``R' = R dR`` with orientation errors on the left (odom axes):
+    ``P' = F P F^T + G S G^T``, ``F = [[I, -[R t]x], [0, I]]``, ``G = blockdiag(R, R)``.
+    """
+    moved = R_odom_prevbase @ np.asarray(t_prevbase_currbase, dtype=np.float64).reshape(3)
+    f = np.eye(6)
+    f[:3, 3:] = -np.array([[0.0, -moved[2], moved[1]], [moved[2], 0.0, -moved[0]], [-moved[1], moved[0], 0.0]])
+    g = np.zeros((6, 6))
+    g[:3, :3] = R_odom_prevbase
+    g[3:, 3:] = R_odom_prevbase
+    new = f @ pose_cov @ f.T + g @ step_cov @ g.T
+    return np.asarray(0.5 * (new + new.T), dtype=np.float64)

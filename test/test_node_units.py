@@ -101,14 +101,23 @@ def test_step_and_twist_covariance_follow_the_formula():
         twist_covariance(cov, 0.0)
 
 
-def test_pose_covariance_accumulates_in_the_odom_frame():
+def test_pose_covariance_rotates_step_noise_into_odom():
     step = np.diag([4.0, 1.0, 1.0, 0.1, 0.1, 0.1])
     yawed = matrix_from_rotvec([0, 0, math.pi / 2])  # body x is odom y
-    p = propagate_pose_covariance(np.zeros((6, 6)), yawed, step)
+    p = propagate_pose_covariance(np.zeros((6, 6)), yawed, np.zeros(3), step)
     np.testing.assert_allclose(np.diag(p)[:3], [1.0, 4.0, 1.0], atol=1e-12)
-    p2 = propagate_pose_covariance(p, np.eye(3), step)
+    p2 = propagate_pose_covariance(p, np.eye(3), np.zeros(3), step)
     np.testing.assert_allclose(np.diag(p2)[:3], [5.0, 5.0, 2.0], atol=1e-12)
     np.testing.assert_allclose(p2, p2.T)
+
+
+def test_heading_uncertainty_becomes_lateral_position_uncertainty():
+    var_yaw = 0.01
+    prior = np.diag([0.0, 0.0, 0.0, 0.0, 0.0, var_yaw])
+    p = propagate_pose_covariance(prior, np.eye(3), np.array([2.0, 0.0, 0.0]), np.zeros((6, 6)))
+    assert p[1, 1] == pytest.approx(var_yaw * 2.0**2)  # 2 m forward with an uncertain heading
+    assert p[0, 0] == pytest.approx(0.0) and p[1, 5] == pytest.approx(var_yaw * 2.0)
+    assert np.all(np.linalg.eigvalsh(p) >= -1e-12)
 
 
 # ---- frame slot ---------------------------------------------------------------------------------------------
