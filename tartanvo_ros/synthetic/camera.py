@@ -75,10 +75,10 @@ class CameraSpec:
         """``distortion_model`` string of a ROS CameraInfo (an undistorted camera is ``plumb_bob`` with zeros)."""
         return "equidistant" if self.distortion_model == "equidistant" else "plumb_bob"
 
-    def distort(self, x: npt.NDArray[np.floating], y: npt.NDArray[np.floating]) -> tuple[FloatArray, FloatArray]:
+    def distort(self, x_in: npt.ArrayLike, y_in: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Undistorted normalised coordinates -> distorted normalised coordinates (same shape)."""
-        x = np.asarray(x, dtype=np.float64)
-        y = np.asarray(y, dtype=np.float64)
+        x: FloatArray = np.asarray(x_in, dtype=np.float64)
+        y: FloatArray = np.asarray(y_in, dtype=np.float64)
         if not self.is_distorted:
             return x, y
         c = list(self.distortion)
@@ -89,21 +89,19 @@ class CameraSpec:
             radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
             xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
             yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-            return xd, yd
+            return np.asarray(xd, np.float64), np.asarray(yd, np.float64)
         k1, k2, k3, k4 = c
         r = np.sqrt(x * x + y * y)
         theta = np.arctan(r)
         t2 = theta * theta
         theta_d = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
         scale = np.where(r > 1e-12, theta_d / np.maximum(r, 1e-12), 1.0)
-        return x * scale, y * scale
+        return np.asarray(x * scale, np.float64), np.asarray(y * scale, np.float64)
 
-    def undistort(
-        self, xd: npt.NDArray[np.floating], yd: npt.NDArray[np.floating], iterations: int = 30
-    ) -> tuple[FloatArray, FloatArray]:
+    def undistort(self, xd_in: npt.ArrayLike, yd_in: npt.ArrayLike, iterations: int = 30) -> tuple[FloatArray, FloatArray]:
         """Distorted -> undistorted normalised coordinates by Newton's method (numerical Jacobian)."""
-        xd = np.asarray(xd, dtype=np.float64)
-        yd = np.asarray(yd, dtype=np.float64)
+        xd: FloatArray = np.asarray(xd_in, dtype=np.float64)
+        yd: FloatArray = np.asarray(yd_in, dtype=np.float64)
         if not self.is_distorted:
             return xd, yd
         x, y = xd.copy(), yd.copy()
@@ -121,16 +119,16 @@ class CameraSpec:
             y = y - (-j21 * ex + j11 * ey) / det
             if max(float(np.max(np.abs(ex), initial=0.0)), float(np.max(np.abs(ey), initial=0.0))) < 1e-13:
                 break
-        return x, y
+        return np.asarray(x, np.float64), np.asarray(y, np.float64)
 
-    def project(self, points_opt: npt.NDArray[np.floating]) -> FloatArray:
+    def project(self, points_opt: npt.ArrayLike) -> FloatArray:
         """Pixels ``(..., 2)`` of points ``(..., 3)`` in the optical frame (metres); requires Z > 0."""
         p = np.asarray(points_opt, dtype=np.float64)
         z = p[..., 2]
         xd, yd = self.distort(p[..., 0] / z, p[..., 1] / z)
         return np.stack([self.fx * xd + self.cx, self.fy * yd + self.cy], axis=-1)
 
-    def pixels_to_rays(self, u: npt.NDArray[np.floating], v: npt.NDArray[np.floating]) -> FloatArray:
+    def pixels_to_rays(self, u: npt.ArrayLike, v: npt.ArrayLike) -> FloatArray:
         """Rays ``(..., 3)`` with Z = 1 (optical frame) through pixels ``(u, v)``."""
         x, y = self.undistort((np.asarray(u, np.float64) - self.cx) / self.fx, (np.asarray(v, np.float64) - self.cy) / self.fy)
         return np.stack([x, y, np.ones_like(x)], axis=-1)

@@ -65,11 +65,11 @@ def flow_to_bgr(flow: npt.NDArray[np.float32], valid: npt.NDArray[np.bool_], max
     hsv[..., 0] = (ang * 90.0 / np.pi).astype(np.uint8)
     hsv[..., 1] = np.clip(mag / max(scale, 1e-6) * 255.0, 0, 255).astype(np.uint8)
     hsv[..., 2] = np.where(valid, 255, 0).astype(np.uint8)
-    return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+    return np.asarray(cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR), dtype=np.uint8)
 
 
 def _label(img: npt.NDArray[np.uint8], text: str) -> npt.NDArray[np.uint8]:
-    out = img if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    out = img if img.ndim == 3 else np.asarray(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
     (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
     cv2.rectangle(out, (0, 0), (w + 8, h + 10), (0, 0, 0), -1)
     cv2.putText(out, text, (4, h + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
@@ -85,7 +85,7 @@ def _write_png(path: Path, img: npt.NDArray[np.uint8]) -> Path:
         if len(buf) <= MAX_PNG_BYTES or img.shape[1] < 200:
             path.write_bytes(buf.tobytes())
             return path
-        img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        img = np.asarray(cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA), np.uint8)
 
 
 def write_montages(out_dir: str | Path, seed: int = 0) -> list[Path]:
@@ -108,7 +108,7 @@ def write_montages(out_dir: str | Path, seed: int = 0) -> list[Path]:
             tiles.append(_label(img, f"{kind} {traj.kind} t={t:.0f}s"))
             if i == 0:
                 depth = np.clip(255.0 * (1.0 - np.log1p(res.depth) / np.log1p(float(res.depth.max()))), 0, 255)
-                depth_tile = _label(cv2.applyColorMap(depth.astype(np.uint8), cv2.COLORMAP_VIRIDIS), "depth t=0s")
+                depth_tile = _label(np.asarray(cv2.applyColorMap(depth.astype(np.uint8), cv2.COLORMAP_VIRIDIS), np.uint8), "depth t=0s")
         tiles[-1] = depth_tile
         rows = [np.concatenate(tiles[j : j + 3], axis=1) for j in (0, 3)]
         paths.append(_write_png(out / f"synthetic_{kind}.png", np.concatenate(rows, axis=0)))
@@ -128,14 +128,14 @@ def write_flow_picture(path: str | Path, seed: int = 0) -> Path:
     i1 = renderer.to_uint8(a.radiance, Photometric(), rng)
     i2 = renderer.to_uint8(b.radiance, Photometric(gain=1.05), rng)
     flow, valid = exact_flow(cam, a.depth, T1, T2, b.depth)
-    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).calc(i1, i2, None)
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).calc(i1, i2, None)  # type: ignore[attr-defined]
     epe = np.linalg.norm(dis - flow, axis=2)
     scale = float(np.percentile(np.linalg.norm(flow[valid], axis=1), 99))
-    epe_img = cv2.applyColorMap(np.clip(epe / 2.0 * 255, 0, 255).astype(np.uint8), cv2.COLORMAP_INFERNO)
+    epe_img = np.asarray(cv2.applyColorMap(np.clip(epe / 2.0 * 255, 0, 255).astype(np.uint8), cv2.COLORMAP_INFERNO), np.uint8)
     epe_img[~valid] = 0
     top = np.concatenate([_label(i1, "frame t"), _label(i2, "frame t+0.1s"),
                           _label(flow_to_bgr(flow, valid, scale), "exact flow (black: occluded/out)")], axis=1)
     bottom = np.concatenate([_label(flow_to_bgr(dis, np.ones_like(valid), scale), "OpenCV DIS flow"),
                              _label(epe_img, f"EPE 0..2 px, median {np.median(epe[valid]):.2f}"),
-                             _label(cv2.cvtColor((valid * 255).astype(np.uint8), cv2.COLOR_GRAY2BGR), "valid mask")], axis=1)
+                             _label((valid * 255).astype(np.uint8), "valid mask")], axis=1)
     return _write_png(Path(path), np.concatenate([top, bottom], axis=0))

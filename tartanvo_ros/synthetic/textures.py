@@ -85,6 +85,7 @@ def make_texture(rng: np.random.Generator, kind: str, size: int = 256) -> F32:
     if kind not in TEXTURE_KINDS:
         raise ValueError(f"unknown texture kind {kind!r}; expected one of {TEXTURE_KINDS}")
     noise = _fractal(rng, size)
+    img: npt.NDArray[np.floating]
     if kind == "noise":
         img = 0.5 + 0.16 * noise
     elif kind == "tiles":
@@ -96,9 +97,7 @@ def make_texture(rng: np.random.Generator, kind: str, size: int = 256) -> F32:
         rows = int(rng.choice([4, 8]))
         lines = _grid_lines(size, rows, 2.5)[:, None]
         per_row = rng.uniform(-0.15, 0.15, rows).repeat(size // rows)[:, None]
-        grain = _band_noise(rng, size, 24.0)
-        grain = cv2.resize(grain, (size, size // 8))
-        grain = np.tile(grain, (8, 1))
+        grain = np.tile(np.asarray(cv2.resize(_band_noise(rng, size, 24.0), (size, size // 8)), np.float32), (8, 1))
         img = 0.5 + per_row + 0.08 * noise + 0.06 * grain - 0.25 * lines
     elif kind == "blobs":
         img = 0.5 + 0.18 * _blobs(rng, size, 40) + 0.08 * noise
@@ -189,5 +188,4 @@ class TextureAtlas:
                 sc = sc * np.float32(0.5)
             else:
                 out = out + frac * (sampled - out)
-        assert out is not None
-        return out
+        return np.asarray(out, dtype=np.float32)

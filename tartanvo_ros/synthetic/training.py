@@ -135,7 +135,8 @@ def write_training_shards(out_dir: str | Path, seed: int, n: int, shard_size: in
 
     def flush() -> None:
         path = out / f"shard_{len(paths):05d}.npz"
-        np.savez_compressed(path, **{k: np.stack([np.asarray(p[k]) for p in batch]) for k in batch[0]})
+        arrays = {k: np.stack([np.asarray(p[k]) for p in batch]) for k in batch[0]}
+        np.savez_compressed(path, **arrays)  # type: ignore[arg-type]  # numpy's stub confuses **kwds with allow_pickle
         paths.append(path)
         batch.clear()
 
