@@ -27,13 +27,14 @@ from tartanvo_ros.replay.harness import (
     GroundTruthOptions,
     Runner,
     TopicChoice,
+    image_span_ns,
     list_topics,
     load_ground_truth,
     replay,
 )
 from tartanvo_ros.replay.results import staged_dir, write_failure
 from tartanvo_ros.replay.scoring import ASSOCIATION_MODES, AssociationConfig
-from tartanvo_ros.replay.trajectories import apply_offset, parse_offset, read_trajectory_file
+from tartanvo_ros.replay.trajectories import parse_offset, read_trajectory_file
 
 PROG = "tartanvo-replay"
 CHECKPOINT_EXIT_CODE = 12
@@ -262,15 +263,14 @@ def run_score(args: argparse.Namespace) -> int:
         raise ReplayError(f"system names must be unique, got {names}")
     options = _gt_options(args)
     gt = load_ground_truth(args.gt, args.gt_topic, options)
-    if options.offset is not None:
-        gt = apply_offset(gt, options.offset)
     recording = check_name(args.recording or (args.gt.stem if args.gt.is_file() else args.gt.name), "recording")
     estimates = [
         (check_name(name, "system"), read_trajectory_file(path, topic=args.est_topic, times=args.times, rate_hz=args.rate_hz))
         for name, path in zip(names, args.estimates)
     ]
     args.out.mkdir(parents=True, exist_ok=True)
-    results = score_recording(args.out, recording, estimates, gt, association=_association(args))
+    span = image_span_ns(args.gt)
+    results = score_recording(args.out, recording, estimates, gt, association=_association(args), recording_span_ns=span)
     for system, result in results.items():
         line = f"x ({result})" if isinstance(result, str) else f"ATE (Sim3) {result['ate_sim3_rmse_m']:.4f} m"
         print(f"{recording}/{system}: {line}")

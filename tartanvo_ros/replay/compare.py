@@ -39,9 +39,11 @@ def score_recording(
     gt: PoseSeries,
     *,
     association: AssociationConfig = AssociationConfig(),
+    recording_span_ns: tuple[int, int] | None = None,
 ) -> dict[str, Result]:
     """Score each ``(system, estimate)`` into ``out/recording/system/``; failures become ``failure.json``.
 
+    ``recording_span_ns``: first/last image of the recording, for ``coverage`` (None: the ground truth's span).
     Writes ``out/recording/overlay.png`` with every scored system. Returns ``{system: metrics or reason}``.
     """
     folder = out / check_name(recording, "recording")
@@ -52,7 +54,7 @@ def score_recording(
         details = {"estimate": series.source, "ground truth": gt.source, "association": association.describe()}
         with staged_dir(folder / check_name(system, "system")) as stage:
             try:
-                scored = score(series.trajectory, gt, config=association)
+                scored = score(series.trajectory, gt, config=association, recording_span_ns=recording_span_ns)
             except NoOverlapError as exc:
                 write_failure(stage, str(exc), details)
                 results[system] = str(exc)

@@ -99,46 +99,72 @@ def _bag_frames(bag: BagRecording, choice: TopicChoice) -> tuple[Iterator[RawFra
     return bag.frames(image, info, choice.rectified), image.count, details
 
 
-def _ground_truth(
-    recording: BagRecording | EuRoCRecording, choice: TopicChoice, options: GroundTruthOptions
+def _recording_ground_truth(
+    recording: BagRecording | EuRoCRecording, topic: Optional[str], offset: Optional[FloatArray]
 ) -> Optional[PoseSeries]:
-    """Ground truth as camera poses: the separate file if given, else the recording's (None if it has none)."""
-    offset = options.offset
-    if options.path is not None:
-        series = load_ground_truth(options.path, choice.ground_truth, options)
-    elif isinstance(recording, EuRoCRecording):
+    """A recording's own ground truth as camera poses (EuRoC: ``T_BS`` unless ``offset``), None if it has none."""
+    if isinstance(recording, EuRoCRecording):
         if not recording.groundtruth_csv.is_file():
             return None
         try:
             body = read_euroc_groundtruth(recording.groundtruth_csv)
         except (OSError, ValueError) as exc:
             raise GroundTruthError(f"cannot read {recording.groundtruth_csv}: {exc}") from None
-        series = PoseSeries(body, "state_groundtruth_estimate0 @ cam0 T_BS")
-        offset = recording.T_B_C if offset is None else offset
-    else:
-        if choice.ground_truth is None and not any(t.name in GROUND_TRUTH_TOPICS for t in recording.topics()):
-            return None
-        name, msgtype = bag_trajectory_topic(recording, choice.ground_truth, GROUND_TRUTH_TOPICS, "ground truth")
-        series = series_from_bag_topic(recording, name, msgtype)
+        if offset is None:
+            return apply_offset(PoseSeries(body, "state_groundtruth_estimate0"), recording.T_B_C)
+        return apply_offset(PoseSeries(body, "state_groundtruth_estimate0"), offset)
+    if topic is None and not any(t.name in GROUND_TRUTH_TOPICS for t in recording.topics()):
+        return None
+    name, msgtype = bag_trajectory_topic(recording, topic, GROUND_TRUTH_TOPICS, "ground truth")
+    series = series_from_bag_topic(recording, name, msgtype)
     return series if offset is None else apply_offset(series, offset)
 
 
+def _ground_truth(
+    recording: BagRecording | EuRoCRecording, choice: TopicChoice, options: GroundTruthOptions
+) -> Optional[PoseSeries]:
+    """Ground truth as camera poses: the separate file if given, else the recording's (None if it has none)."""
+    if options.path is not None:
+        return load_ground_truth(options.path, choice.ground_truth, options)
+    return _recording_ground_truth(recording, choice.ground_truth, options.offset)
+
+
 def load_ground_truth(path: Path, topic: Optional[str], options: GroundTruthOptions) -> PoseSeries:
-    """Ground truth from a file (TUM, KITTI, EuRoC csv), a bag (topic auto-detected) or a EuRoC folder (no offset)."""
+    """Camera poses from a file (TUM, KITTI, EuRoC csv), a bag (topic auto-detected) or a EuRoC folder.
+
+    ``options.offset`` is applied (a EuRoC folder defaults to its ``T_BS``; everything else to identity).
+    """
     if path.is_dir() and not is_bag(path):
         with open_recording(path) as recording:
-            series = _ground_truth(recording, TopicChoice(ground_truth=topic), GroundTruthOptions(offset=np.eye(4)))
-        if series is None:
+            found = _recording_ground_truth(recording, topic, options.offset)
+        if found is None:
             raise GroundTruthError(f"{path} holds no ground truth")
-        return series
+        return found
     if is_bag(path):
         with BagRecording(path) as bag:
             name, msgtype = bag_trajectory_topic(bag, topic, GROUND_TRUTH_TOPICS, "ground truth")
-            return series_from_bag_topic(bag, name, msgtype)
-    try:
-        return read_trajectory_file(path, times=options.times, rate_hz=options.rate_hz, what="ground truth")
-    except TrajectoryFileError as exc:
-        raise GroundTruthError(str(exc)) from None
+            series = series_from_bag_topic(bag, name, msgtype)
+    else:
+        try:
+            series = read_trajectory_file(path, times=options.times, rate_hz=options.rate_hz, what="ground truth")
+        except TrajectoryFileError as exc:
+            raise GroundTruthError(str(exc)) from None
+    return series if options.offset is None else apply_offset(series, options.offset)
+
+
+def image_span_ns(path: Path, image_topic: Optional[str] = None) -> Optional[tuple[int, int]]:
+    """First and last image time (ns) of a recording (EuRoC ``data.csv``, bag log times), None without images.
+
+    Score mode uses it as the recording's span for ``coverage`` when the ground truth is a recording.
+    """
+    if not (is_bag(path) or path.is_dir()):
+        return None
+    with open_recording(path) as recording:
+        if isinstance(recording, EuRoCRecording):
+            stamps = [s for s, _ in recording.images]
+            return (stamps[0], stamps[-1]) if stamps else None
+        found = pick_topic(recording.topics(), image_topic, IMAGE_TOPICS, (IMAGE_TYPE,), "image")
+        return None if found is None else recording.log_time_span(found.name)
 
 
 def open_inputs(path: Path, choice: TopicChoice, gt: GroundTruthOptions) -> Inputs:

@@ -193,6 +193,12 @@ class BagRecording:
         except (sqlite3.DatabaseError, OSError, EOFError, ValueError, KeyError, IndexError) as exc:
             raise RecordingError(f"bag {self.path} is truncated or corrupt after {read} messages ({exc})") from None
 
+    def log_time_span(self, topic: str) -> Optional[tuple[int, int]]:
+        """First and last log time (ns) of ``topic``'s messages, read without decoding them; None if it has none."""
+        connections = [c for c in self._reader.connections if c.topic == topic]
+        times = [int(t) for _, t, _ in self._reader.messages(connections=connections)] if connections else []
+        return (min(times), max(times)) if times else None
+
     def frames(self, image_topic: TopicInfo, info_topic: Optional[TopicInfo], rectified: Optional[bool]) -> Iterator[RawFrame]:
         """Decoded frames of ``image_topic``, each with the latest CameraInfo of ``info_topic`` before it.
 

@@ -68,7 +68,7 @@ def apply_offset(series: PoseSeries, T_G_C: FloatArray) -> PoseSeries:
             f"{series.source} has positions only: a rigid offset needs the body's orientation; drop --gt-offset"
         )
     poses = series.trajectory.poses @ T_G_C
-    return PoseSeries(Trajectory(series.trajectory.stamps_ns, poses), series.source + " @ offset", False)
+    return PoseSeries(Trajectory(series.trajectory.stamps_ns, poses), series.source + " @ T_G_C offset", False)
 
 
 def _xyz(v: Any) -> list[float]:

@@ -1,0 +1,167 @@
+"""Score mode (issue #5): trajectory formats in, the same outputs per estimate, comparison tables over recordings."""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from msg_adapters import pose_stamped_msg
+from replay_support import offset_args, random_checkpoint, recordings, small_euroc_spec, write_recording  # noqa: F401
+from tartanvo_ros.evaluation.io import read_euroc_groundtruth, read_tum, write_kitti, write_tum
+from tartanvo_ros.evaluation.report import format_value
+from tartanvo_ros.evaluation.trajectory import Trajectory
+from tartanvo_ros.geometry import make_transform, matrix_from_rotvec
+from tartanvo_ros.replay.cli import main
+from tartanvo_ros.replay.harness import GroundTruthOptions, load_ground_truth
+from tartanvo_ros.synthetic.euroc import EUROC_T_BS_CAM0
+
+OFFSET = [str(v) for v in offset_args(EUROC_T_BS_CAM0)]
+SYSTEMS = ("tartanvo", "essential", "ten_percent")
+
+
+def _metrics(folder: Path) -> dict:
+    return json.loads((folder / "metrics.json").read_text())
+
+
+def _smooth_trajectory(n: int = 120, start_ns: int = 0, rate_hz: float = 20.0) -> Trajectory:
+    """A curved 3-D path with changing orientation, ``n`` poses at ``rate_hz`` from ``start_ns``."""
+    t = np.arange(n) / rate_hz
+    poses = np.array([make_transform(matrix_from_rotvec([0.1 * np.sin(s), 0.05 * s, 0.3 * s]),
+                                     [np.cos(0.5 * s) * 2, np.sin(0.5 * s) * 2, 0.1 * s]) for s in t])
+    return Trajectory(start_ns + np.round(t * 1e9).astype(np.int64), poses)
+
+
+def _drifted(gt: Trajectory, yaw_rate: float, seed: int) -> Trajectory:
+    """``gt`` with a known yaw drift (rad/s) and small noise: an estimate of known quality."""
+    rng = np.random.default_rng(seed)
+    t = (gt.stamps_ns - gt.stamps_ns[0]) * 1e-9
+    poses = np.array([make_transform(matrix_from_rotvec([0, 0, yaw_rate * s]), rng.normal(0, 1e-3, 3)) @ T
+                      for s, T in zip(t, gt.poses)])
+    return Trajectory(gt.stamps_ns, poses)
+
+
+def test_kitti_with_times_file_scores_as_tum(tmp_path):
+    gt = _smooth_trajectory(start_ns=1_403_715_273_262_142_976)
+    est = _drifted(gt, 0.02, seed=1)
+    write_tum(tmp_path / "gt.tum", gt)
+    write_tum(tmp_path / "est.tum", est)
+    write_kitti(tmp_path / "est_kitti.txt", est, times_path=tmp_path / "times.txt")
+    assert main(["score", str(tmp_path / "est.tum"), str(tmp_path / "est_kitti.txt"), "--times", str(tmp_path / "times.txt"),
+                 "--names", "tum", "kitti", "--gt", str(tmp_path / "gt.tum"), "--out", str(tmp_path / "o")]) == 0
+    tum, kitti = (_metrics(tmp_path / "o" / "gt" / name) for name in ("tum", "kitti"))
+    assert tum["ate_sim3_rmse_m"] > 1e-3  # a real error, not a trivial zero
+    for key in ("ate_sim3_rmse_m", "ate_oracle_rmse_m", "rpe_trans_rmse_m", "rpe_rot_rmse_deg", "frames_associated"):
+        assert kitti[key] == pytest.approx(tum[key], rel=1e-9, abs=1e-12), key
+    np.testing.assert_array_equal(read_tum(tmp_path / "o" / "gt" / "kitti" / "estimate_tum.txt").stamps_ns, gt.stamps_ns)
+
+
+def test_kitti_with_a_frame_rate(tmp_path):
+    gt = _smooth_trajectory(start_ns=0, rate_hz=10.0)
+    write_tum(tmp_path / "gt.tum", gt)
+    write_kitti(tmp_path / "est.txt", gt)
+    assert main(["score", str(tmp_path / "est.txt"), "--rate-hz", "10", "--gt", str(tmp_path / "gt.tum"),
+                 "--out", str(tmp_path / "o")]) == 0
+    metrics = _metrics(tmp_path / "o" / "gt" / "est")
+    assert metrics["frames_associated"] == 120 and metrics["ate_sim3_rmse_m"] < 1e-9
+
+
+def test_euroc_csv_and_pose_stamped_topic(recordings, tmp_path):
+    """The EuRoC ground-truth csv and a PoseStamped topic of a bag, each scored against the csv: zero."""
+    csv = recordings["euroc_folder"] / "mav0" / "state_groundtruth_estimate0" / "data.csv"
+    body = read_euroc_groundtruth(csv)
+    store = get_typestore(Stores.ROS2_JAZZY)
+    msgtype = "geometry_msgs/msg/PoseStamped"
+    with Writer(tmp_path / "poses", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection("/estimate/pose", msgtype, typestore=store)
+        for stamp, pose in zip(body.stamps_ns, body.poses):
+            msg = pose_stamped_msg(store.types[msgtype], pose, int(stamp), "world", namespace=store.types)
+            writer.write(conn, int(stamp), store.serialize_cdr(msg, msgtype))
+    assert main(["score", str(csv), str(tmp_path / "poses"), "--names", "csv", "bag", "--gt", str(csv),
+                 "--out", str(tmp_path / "o"), "--recording", "euroc"]) == 0
+    for name in ("csv", "bag"):
+        metrics = _metrics(tmp_path / "o" / "euroc" / name)
+        assert metrics["ate_sim3_rmse_m"] < 1e-9 and metrics["rpe_rot_rmse_deg"] < 1e-6
+        assert metrics["frames_associated"] == len(body)
+
+
+def test_smaller_drift_is_bold(tmp_path):
+    gt = _smooth_trajectory()
+    write_tum(tmp_path / "gt.tum", gt)
+    for name, rate in (("small", 0.01), ("large", 0.05)):
+        write_tum(tmp_path / f"{name}.tum", _drifted(gt, rate, seed=2))
+    assert main(["score", str(tmp_path / "small.tum"), str(tmp_path / "large.tum"), "--gt", str(tmp_path / "gt.tum"),
+                 "--out", str(tmp_path / "o")]) == 0
+    table = (tmp_path / "o" / "comparison.md").read_text()
+    ate = table.split("### ")[1]
+    assert re.search(r"^\| small \| \*\*\d+\.\d+\*\* \|$", ate, re.MULTILINE), ate
+    assert re.search(r"^\| large \| \d+\.\d+ \|$", ate, re.MULTILINE), ate
+
+
+@pytest.fixture(scope="module")
+def comparison(recordings, random_checkpoint, tmp_path_factory):
+    """Two recordings x three systems: the pipeline (random weights), the essential-matrix baseline on the same
+    flow, and the ground truth of the first 10 % of the recording."""
+    base = tmp_path_factory.mktemp("comparison")
+    recs = {"recA": recordings["mcap"], "recB": write_recording("mcap", base / "b", small_euroc_spec(seed=1))}
+    out = base / "scores"
+    for rec, bag in recs.items():
+        runs = {}
+        for system, motion in (("tartanvo", "network"), ("essential", "essential")):
+            runs[system] = base / rec / system
+            assert main([str(bag), "--out", str(runs[system]), "--checkpoint", str(random_checkpoint), "--motion", motion,
+                         "--gt-offset", *OFFSET, "--quiet", "--threads", "1"]) == 0
+        gt = read_tum(runs["tartanvo"] / "groundtruth_tum.txt")
+        tenth = base / rec / "ten_percent.tum"
+        write_tum(tenth, _vicon_first_tenth(bag, gt))
+        ests = [str(runs["tartanvo"] / "estimate_tum.txt"), str(runs["essential"] / "estimate_tum.txt"), str(tenth)]
+        assert len(gt) == 12
+        assert main(["score", *ests, "--names", *SYSTEMS, "--gt", str(bag), "--gt-offset", *OFFSET, "--recording", rec,
+                     "--out", str(out), "--min-poses", "5"]) == 0
+    return out
+
+
+def _vicon_first_tenth(bag: Path, images: Trajectory) -> Trajectory:
+    """The camera ground truth (100 Hz Vicon @ T_BS) over the first 10 % of the images' span."""
+    full = load_ground_truth(bag, None, GroundTruthOptions(offset=EUROC_T_BS_CAM0)).trajectory
+    first, last = images.stamps_ns[0], images.stamps_ns[-1]
+    return full.subset(np.flatnonzero((full.stamps_ns >= first) & (full.stamps_ns <= first + (last - first) // 10)))
+
+
+def test_comparison_tables(comparison):
+    text = (comparison / "comparison.md").read_text()
+    blocks = text.split("### ")[1:]
+    assert [b.splitlines()[0] for b in blocks] == [
+        "ATE RMSE, Sim(3) aligned (m)", "ATE RMSE, oracle step scale + Sim(3) (m)",
+        "RPE translation RMSE, 1 frame (m)", "RPE rotation RMSE, 1 frame (deg)",
+    ]
+    keys = ("ate_sim3_rmse_m", "ate_oracle_rmse_m", "rpe_trans_rmse_m", "rpe_rot_rmse_deg")
+    for block, key in zip(blocks, keys):
+        assert "| system | recA | recB |" in block
+        rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+                for line in block.splitlines() if line.startswith("| ") and not line.startswith(("| system", "| ---"))}
+        assert list(rows) == sorted(SYSTEMS)  # folders are collected in name order
+        for col, rec in enumerate(("recA", "recB")):
+            cell = rows["ten_percent"][col]
+            assert re.fullmatch(r"x \(too few poses: covers (9|10)% of the recording\)", cell), cell
+            values = {s: _metrics(comparison / rec / s)[key] for s in SYSTEMS[:2]}
+            best = min(values, key=lambda s: float(format_value(key, values[s])))
+            for system in SYSTEMS[:2]:
+                printed = format_value(key, values[system])
+                bold = float(printed) == float(format_value(key, values[best]))
+                assert rows[system][col] == (f"**{printed}**" if bold else printed), (key, rec, system)
+
+
+def test_comparison_outputs_per_recording(comparison):
+    for rec in ("recA", "recB"):
+        assert (comparison / rec / "overlay.png").read_bytes()[:4] == b"\x89PNG"
+        for system in SYSTEMS:
+            names = {p.name for p in (comparison / rec / system).iterdir()}
+            assert {"estimate_tum.txt", "groundtruth_tum.txt", "metrics.json", "summary.md", "trajectory.png", "bag"} <= names
+        tenth = _metrics(comparison / rec / "ten_percent")
+        assert tenth["coverage"] == pytest.approx(0.1, abs=0.02)
+        assert tenth["ate_sim3_rmse_m"] < 1e-9  # its poses are right; it fails for covering too little
