@@ -86,36 +86,51 @@ class Renderer:
         self._r2 = r2.astype(np.float32)
 
     # ------------------------------------------------------------------ geometry
-    def _pixel_rect(self, corners_cam: FloatArray) -> tuple[int, int, int, int] | None:
-        """Pixel rectangle (r0, r1, c0, c1) that contains a box's image, None if it cannot be seen."""
+    def _pixel_rects(self, corners_cam: FloatArray) -> list[tuple[int, int, int, int] | None]:
+        """Pixel rectangles (r0, r1, c0, c1) containing each box's image (None: not visible), boxes (B, 8, 3)."""
         cam = self.camera
-        z = corners_cam[:, 2]
-        if np.all(z < NEAR_M):
-            return None
-        if np.any(z < NEAR_M):
-            corners_cam = _clip_box_near(corners_cam, NEAR_M)
-            z = corners_cam[:, 2]
-        xn, yn = corners_cam[:, 0] / z, corners_cam[:, 1] / z
-        x0, x1 = max(xn.min(), self._x_range[0]), min(xn.max(), self._x_range[1])
-        y0, y1 = max(yn.min(), self._y_range[0]), min(yn.max(), self._y_range[1])
-        if x0 > x1 or y0 > y1:
-            return None
+        n = len(corners_cam)
+        z = corners_cam[..., 2]
+        lo_xy = np.full((n, 2), np.inf)
+        hi_xy = np.full((n, 2), -np.inf)
+        front = np.all(z >= NEAR_M, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xy = corners_cam[..., :2] / z[..., None]
+        lo_xy[front] = xy[front].min(axis=1)
+        hi_xy[front] = xy[front].max(axis=1)
+        for b in np.nonzero(~front & np.any(z >= NEAR_M, axis=1))[0]:  # boxes cut by the near plane
+            clipped = _clip_box_near(corners_cam[b], NEAR_M)
+            cxy = clipped[:, :2] / clipped[:, 2:3]
+            lo_xy[b], hi_xy[b] = cxy.min(axis=0), cxy.max(axis=0)
+        x0 = np.maximum(lo_xy[:, 0], self._x_range[0])
+        x1 = np.minimum(hi_xy[:, 0], self._x_range[1])
+        y0 = np.maximum(lo_xy[:, 1], self._y_range[0])
+        y1 = np.minimum(hi_xy[:, 1], self._y_range[1])
+        seen = (x0 <= x1) & (y0 <= y1)
+        rects: list[tuple[int, int, int, int] | None] = [None] * n
+        if not seen.any():
+            return rects
+        x0, x1, y0, y1 = x0[seen], x1[seen], y0[seen], y1[seen]
         if cam.is_distorted:
-            s = np.linspace(0.0, 1.0, 17)
-            bx = np.concatenate([x0 + (x1 - x0) * s, np.full(17, x1), x1 - (x1 - x0) * s, np.full(17, x0)])
-            by = np.concatenate([np.full(17, y0), y0 + (y1 - y0) * s, np.full(17, y1), y1 - (y1 - y0) * s])
+            # the image of the clipped normalised rectangle is bounded by the image of its border
+            s = np.linspace(0.0, 1.0, 17)[None, :]
+            bx = np.concatenate([x0[:, None] + (x1 - x0)[:, None] * s, np.repeat(x1[:, None], 17, 1),
+                                 x1[:, None] - (x1 - x0)[:, None] * s, np.repeat(x0[:, None], 17, 1)], axis=1)
+            by = np.concatenate([np.repeat(y0[:, None], 17, 1), y0[:, None] + (y1 - y0)[:, None] * s,
+                                 np.repeat(y1[:, None], 17, 1), y1[:, None] - (y1 - y0)[:, None] * s], axis=1)
             xd, yd = cam.distort(bx, by)
             pu, pv = cam.fx * xd + cam.cx, cam.fy * yd + cam.cy
         else:
-            pu = cam.fx * np.array([x0, x1]) + cam.cx
-            pv = cam.fy * np.array([y0, y1]) + cam.cy
-        c0, c1 = int(np.floor(pu.min())) - 2, int(np.ceil(pu.max())) + 3
-        r0, r1 = int(np.floor(pv.min())) - 2, int(np.ceil(pv.max())) + 3
-        c0, c1 = max(c0, 0), min(c1, cam.width)
-        r0, r1 = max(r0, 0), min(r1, cam.height)
-        if c0 >= c1 or r0 >= r1:
-            return None
-        return (r0, r1, c0, c1)
+            pu = cam.fx * np.stack([x0, x1], axis=1) + cam.cx
+            pv = cam.fy * np.stack([y0, y1], axis=1) + cam.cy
+        c0 = np.maximum(np.floor(pu.min(axis=1)).astype(int) - 2, 0)
+        c1 = np.minimum(np.ceil(pu.max(axis=1)).astype(int) + 3, cam.width)
+        r0 = np.maximum(np.floor(pv.min(axis=1)).astype(int) - 2, 0)
+        r1 = np.minimum(np.ceil(pv.max(axis=1)).astype(int) + 3, cam.height)
+        for i, b in enumerate(np.nonzero(seen)[0]):
+            if c0[i] < c1[i] and r0[i] < r1[i]:
+                rects[b] = (int(r0[i]), int(r1[i]), int(c0[i]), int(c1[i]))
+        return rects
 
     def cast(self, T_world_cam: npt.ArrayLike) -> tuple[F32, npt.NDArray[np.int16], list[F32]]:
         """Ray parameter t (= optical Z depth, metres), global face id and world ray directions per pixel."""
@@ -137,9 +152,9 @@ class Renderer:
         t = np.minimum(np.minimum(t_axis[0], t_axis[1]), t_axis[2])
         face = np.where(t == t_axis[0], pos8[0], np.where(t == t_axis[1], pos8[1] + np.int8(2), pos8[2] + np.int8(4)))
         face = face.astype(np.int16)
-        corners_cam = (self._corners - o) @ R  # (B, 8, 3): R^T (p - o)
+        rects = self._pixel_rects((self._corners - o) @ R)  # corners R^T (p - o), (B, 8, 3)
         for b in range(1, len(self._lo)):
-            rect = self._pixel_rect(corners_cam[b])
+            rect = rects[b]
             if rect is None:
                 continue
             r0, r1, c0, c1 = rect
