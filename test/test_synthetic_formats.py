@@ -190,12 +190,16 @@ def test_rosbag1_euroc(tmp_path: Path) -> None:
     assert all(s == list(range(len(s))) for s in seqs.values())
 
 
-def test_camera_info_distortion_matches_the_rendered_images() -> None:
+FISHEYE = CameraSpec(376, 240, 160.0, 160.0, 187.5, 119.5, "equidistant", (-0.02, 0.01, -0.005, 0.001))
+
+
+@pytest.mark.parametrize("cam", [SMALL_EUROC, FISHEYE], ids=["plumb_bob", "equidistant"])
+def test_camera_info_distortion_matches_the_rendered_images(cam: CameraSpec) -> None:
     """Rectifying a distorted rendering with CameraModel(CameraInfo) gives the undistorted rendering."""
     from tartanvo_ros.synthetic.bags import _Msgs
 
-    cam = SMALL_EUROC
     info = _Msgs(ros1=False).camera_info("/cam0/camera_info", cam, 0, "cam0")
+    assert info.distortion_model == cam.distortion_model
     model = CameraModel.from_camera_info(info)
     scene = build_scene("room", 2)
     T = Sequence(_euroc_spec()).trajectory.pose(1.0)

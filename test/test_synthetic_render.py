@@ -30,7 +30,12 @@ def _pair(kind: str, traj: str, camera: CameraSpec, t0: float, dt: float, seed: 
 
 @pytest.mark.parametrize(
     ("kind", "traj", "camera"),
-    [("room", "mav", SMALL_EUROC), ("corridor", "handheld", pinhole(424, 240, 90.0)), ("outdoor", "car", pinhole(320, 224, 90.0))],
+    [
+        ("room", "mav", SMALL_EUROC),
+        ("corridor", "handheld", pinhole(424, 240, 90.0)),
+        ("outdoor", "car", pinhole(320, 224, 90.0)),
+        ("room", "handheld", CameraSpec(320, 240, 150.0, 150.0, 159.5, 119.5, "equidistant", (-0.02, 0.01, -0.005, 0.001))),
+    ],
 )
 def test_exact_flow_matches_dis_flow(kind: str, traj: str, camera: CameraSpec) -> None:
     i1, i2, flow, valid, *_ = _pair(kind, traj, camera, 3.0, 0.05)
