@@ -112,3 +112,19 @@ def test_rendering_is_deterministic_and_textured() -> None:
     b = _pair("corridor", "handheld", pinhole(160, 120, 90.0), 2.0, 0.05, seed=11)
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[2], b[2])
     assert a[0].std() > 10.0
+
+
+@pytest.mark.parametrize("camera", [SMALL_EUROC, pinhole(200, 120, 100.0)])
+@pytest.mark.parametrize(("kind", "traj"), [("room", "mav"), ("outdoor", "car")])
+def test_screen_space_culling_loses_no_pixel(camera: CameraSpec, kind: str, traj: str, monkeypatch) -> None:
+    """Culled ray casting equals testing every box against every pixel."""
+    scene = build_scene(kind, 1)
+    tr = make_trajectory(traj, scene, 2, 20.0, "difficult")
+    culled = Renderer(scene, camera)
+    brute = Renderer(scene, camera)
+    full = (0, camera.height, 0, camera.width)
+    monkeypatch.setattr(brute, "_pixel_rects", lambda corners: [full] * len(corners))
+    for T in tr.poses(np.linspace(0.0, 15.0, 6)):
+        t_c, f_c, _ = culled.cast(T)
+        t_b, f_b, _ = brute.cast(T)
+        assert np.array_equal(f_c, f_b) and np.array_equal(t_c, t_b)
