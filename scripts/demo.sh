@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# The main job on the bundled defaults: set up the pinned environment, generate the bundled sample
+# recording (a synthetic EuRoC-format sequence with exact ground truth, a few seconds), replay it offline
+# through the same pipeline the node runs with the bundled default model, and print the scores.
+# Results land in out/demo/ (metrics.json, summary.md, TUM trajectories, plots, an MCAP bag).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup_env.sh
+VENV="${VENV:-.venv}"
+OUT="${OUT:-out}"
+"$VENV/bin/tartanvo-synth" sample --out "$OUT/sample" --frames "${FRAMES:-200}"
+"$VENV/bin/tartanvo-replay" "$OUT/sample" --out "$OUT/demo"
+echo
+cat "$OUT/demo/summary.md"
+echo
+echo "results: $OUT/demo (plots: $OUT/demo/*.png, Foxglove-ready bag: $OUT/demo/*.mcap)"
