@@ -1,0 +1,307 @@
+"""The training loop: batches of (flow, intrinsics layer) -> pose, validation, checkpoints, resume.
+
+Files in ``out_dir``: ``config.json`` (the run's settings), ``resume.pt`` (model, optimizer, step,
+torch RNG, best validation; rewritten every ``resume_every_s``), ``best.pt`` (best validation so far,
+the project's checkpoint format with full metadata, float16; for a model without intrinsics layer a
+plain state dict, since the two-stage model needs the layer) and ``history.jsonl`` (one line per
+validation). Batch ``n`` is drawn from ``numpy.random.default_rng([seed, 0, n])``, so a run is a
+deterministic function of its config and resuming continues the same sequence.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional, TextIO
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from ..checkpoint import ModelMetadata, build_model, save_checkpoint
+from ..network import FLOW_NORM, POSE_STD, VOFlowRes
+from ..preprocess import intrinsics_layer
+from .config import RunConfig
+from .data import PairSample, SceneBank, exact_sample
+from .flow import augment_flow
+from .loss import angular_errors_deg, plain_loss, pose_target, translation_weight, up_to_scale_loss
+from .pool import Pool, load_pool
+from .rcr import IDENTITY, CropResize, apply_crop_resize, random_crop_resize
+
+VAL_VARIANTS = ("exact_rcr", "exact_full", "dis_rcr", "dis_full")
+"""Validation sets: exact (noisy) or DIS flow, each with a random crop-and-resize or the full base image."""
+OBSERVABLE_WEIGHT = 1.0
+"""Pairs with this translation weight (>= 1 px parallax) count in the translation direction error."""
+
+
+@dataclass
+class Batch:
+    """Network input (B, C, 112, 160), target (B, 6) in normalised units, translation weights (B,)."""
+
+    inputs: torch.Tensor
+    target: torch.Tensor
+    weight: torch.Tensor
+
+
+def make_pose_net(config: RunConfig) -> VOFlowRes:
+    """The pose network of a run (4 input channels with the intrinsics layer, 2 without)."""
+    torch.manual_seed(config.seed)
+    return VOFlowRes(width=config.pose_width, in_channels=4 if config.intrinsics_layer else 2)
+
+
+def collate(samples: "list[PairSample]", crops: "list[CropResize]", with_layer: bool) -> Batch:
+    """Stack pairs, crop-and-resize flow and layer together, normalise flow by ``FLOW_NORM``."""
+    flow = torch.from_numpy(np.stack([s.flow for s in samples])).float()
+    layer = torch.from_numpy(np.stack([intrinsics_layer(s.intrinsics) for s in samples]))
+    if any(c != IDENTITY for c in crops):
+        flow, layer = apply_crop_resize(flow, layer, crops)
+    inputs = torch.cat((flow / FLOW_NORM, layer), 1) if with_layer else flow / FLOW_NORM
+    target = torch.from_numpy(np.stack([pose_target(s.T_c1_c2) for s in samples])).float()
+    weight = torch.from_numpy(translation_weight([s.parallax_px for s in samples])).float()
+    return Batch(inputs.contiguous(), target, weight)
+
+
+@dataclass
+class Sources:
+    """Training pairs: the DIS pool (DIS flow) and the exact flows (exact pool + the DIS pool's exact flows)."""
+
+    dis: Optional[Pool]
+    exact: Optional[Pool]
+
+    def exact_count(self) -> int:
+        return (len(self.exact) if self.exact is not None else 0) + (len(self.dis) if self.dis is not None else 0)
+
+    def exact_pair(self, j: int) -> PairSample:
+        if self.exact is not None and j < len(self.exact):
+            return self.exact.sample(j, exact=True)
+        assert self.dis is not None
+        return self.dis.sample(j - (len(self.exact) if self.exact is not None else 0), exact=True)
+
+
+def draw_samples(rng: np.random.Generator, count: int, config: RunConfig, sources: Sources) -> "list[PairSample]":
+    """``count`` pairs: a ``dis_fraction`` share with DIS flow, the rest exact flow made noisy."""
+    if sources.exact_count() == 0:
+        raise ValueError("no training pairs: both the DIS pool and the exact pool are empty")
+    n_dis = int(round(count * config.train.dis_fraction)) if sources.dis is not None else 0
+    samples = [sources.dis.sample(int(i)) for i in rng.integers(0, len(sources.dis), n_dis)] if sources.dis else []
+    for j in rng.integers(0, sources.exact_count(), count - n_dis):
+        s = sources.exact_pair(int(j))
+        s.flow = augment_flow(s.flow, rng, config.train.noise_strength)
+        samples.append(s)
+    return samples
+
+
+def training_batch(step: int, config: RunConfig, sources: Sources) -> Batch:
+    """Batch number ``step`` (deterministic from the seed)."""
+    rng = np.random.default_rng([config.seed, 0, step])
+    samples = draw_samples(rng, config.train.batch_size, config, sources)
+    r = config.train.rcr
+    crops = [random_crop_resize(rng, r.scale, r.aspect_jitter, r.probability) for _ in samples]
+    return collate(samples, crops, config.intrinsics_layer)
+
+
+def validation_sets(config: RunConfig, bank: SceneBank, pool: Optional[Pool]) -> "dict[str, Batch]":
+    """The fixed validation batches of ``VAL_VARIANTS`` (val scenes only; RCR variants always crop)."""
+    rng = np.random.default_rng([config.seed, 2])
+    exact = []
+    for _ in range(config.train.val_exact_count):
+        s = exact_sample(rng, bank)
+        s.flow = augment_flow(s.flow, rng, config.train.noise_strength)
+        exact.append(s)
+    dis = [pool.sample(i) for i in range(len(pool))] if pool is not None else []
+    r = config.train.rcr
+    crop_rng = np.random.default_rng([config.seed, 3])
+    out = {}
+    for name, samples in (("exact", exact), ("dis", dis)):
+        if not samples:
+            continue
+        crops = [random_crop_resize(crop_rng, r.scale, r.aspect_jitter, 1.0) for _ in samples]
+        out[f"{name}_rcr"] = collate(samples, crops, config.intrinsics_layer)
+        out[f"{name}_full"] = collate(samples, [IDENTITY] * len(samples), config.intrinsics_layer)
+    return out
+
+
+def loss_fn(config: RunConfig) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], "tuple[torch.Tensor, torch.Tensor]"]:
+    return up_to_scale_loss if config.train.loss == "up_to_scale" else plain_loss
+
+
+def validate(model: nn.Module, sets: "dict[str, Batch]", config: RunConfig, chunk: int = 64) -> "dict[str, float]":
+    """Per validation set: translation/rotation loss (the run's loss), median rotation and direction errors (deg).
+
+    ``*_updir``: the up-to-scale loss whatever the run's loss (comparable across runs).
+    """
+    fn = loss_fn(config)
+    metrics: dict[str, float] = {}
+    model.eval()
+    with torch.inference_mode():
+        for name, b in sets.items():
+            pred = torch.cat([model(b.inputs[i : i + chunk]) for i in range(0, len(b.inputs), chunk)])
+            lt, lr = fn(pred, b.target, b.weight)
+            ut, _ = up_to_scale_loss(pred, b.target, b.weight)
+            rot, direction = angular_errors_deg(pred, b.target)
+            observable = b.weight >= OBSERVABLE_WEIGHT
+            metrics[f"{name}/loss_t"] = float(lt)
+            metrics[f"{name}/loss_r"] = float(lr)
+            metrics[f"{name}/loss"] = float(lt + lr)
+            metrics[f"{name}/updir_t"] = float(ut)
+            metrics[f"{name}/rot_err_deg_median"] = float(rot.median())
+            metrics[f"{name}/dir_err_deg_median"] = float(direction[observable].median()) if observable.any() else float("nan")
+    model.train()
+    metrics["val_loss"] = float(np.mean([metrics[f"{n}/loss"] for n in sets]))
+    return metrics
+
+
+def learning_rate(step: int, config: RunConfig) -> float:
+    """Linear warm-up then cosine decay from ``lr`` to ``lr_min`` at ``steps``."""
+    t = config.train
+    if step < t.warmup_steps:
+        return t.lr * (step + 1) / t.warmup_steps
+    frac = min(1.0, (step - t.warmup_steps) / max(1, t.steps - t.warmup_steps))
+    return t.lr_min + 0.5 * (t.lr - t.lr_min) * (1.0 + math.cos(math.pi * frac))
+
+
+def trained_on(config: RunConfig) -> str:
+    """Exact description of the training data, for the checkpoint's ``trained_on``."""
+    kinds: dict[str, list[int]] = {}
+    for kind, seed in config.train_data.scenes:
+        kinds.setdefault(kind, []).append(seed)
+    scenes = ", ".join(f"{kind} seeds {seeds}" for kind, seeds in kinds.items())
+    r = config.train.rcr
+    return (
+        f"tartanvo_ros synthetic ray-cast box scenes only ({scenes}); {config.pool.train_count} pairs with OpenCV DIS "
+        f"({config.train_data.dis_preset}) flow on rendered noisy 640x448 images + {config.pool.exact_count} pairs with "
+        f"exact flow plus synthetic matcher noise ({config.train.dis_fraction:.0%} DIS per batch); motions: EuRoC-like MAV (20 Hz), "
+        f"RealSense-like handheld (30 Hz), KITTI-like car (10 Hz), random 6-DoF and near-pure rotations; base camera "
+        f"hfov {config.train_data.hfov_deg[0]:g}-{config.train_data.hfov_deg[1]:g} deg, RCR p={r.probability:g} "
+        f"scale {r.scale[0]:g}-{r.scale[1]:g}; {config.train.loss} loss; no real images"
+    )
+
+
+def save_best(model: VOFlowRes, config: RunConfig, path: Path, info: dict) -> None:
+    """Best model: the two-stage DIS model in the project format (fp16), or a bare state dict without layer."""
+    if not config.intrinsics_layer:
+        _atomic_torch_save({"pose_net": model.state_dict(), "info": info}, path)
+        return
+    meta = ModelMetadata(
+        matcher="dis", pose_width=config.pose_width, pose_std=POSE_STD, flow_norm=FLOW_NORM,
+        dis_preset=config.train_data.dis_preset, trained_on=trained_on(config), training=info,
+        source="tartanvo_ros.training",
+    )
+    full = build_model(meta)
+    full.flowPoseNet.load_state_dict(model.state_dict())
+    save_checkpoint(full, meta, path, half=True)
+
+
+def _atomic_torch_save(obj: object, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(obj, fh)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+class ProgressBar:
+    """Step counter with running losses: redrawn in place on a terminal, one line every ``every`` steps otherwise."""
+
+    def __init__(self, total: int, stream: TextIO = sys.stderr, every: int = 25) -> None:
+        self.total, self.stream, self.every = total, stream, every
+        self.tty = stream.isatty()
+        self.start = time.perf_counter()
+
+    def update(self, step: int, first: int, text: str) -> None:
+        done = step - first
+        if not self.tty and step % self.every and step != self.total:
+            return
+        rate = (time.perf_counter() - self.start) / max(done, 1)
+        eta = rate * (self.total - step)
+        width = 24
+        filled = int(width * step / self.total)
+        line = f"[{'#' * filled}{'.' * (width - filled)}] {step}/{self.total} {text} {rate:.2f}s/step eta {eta / 60:.1f}min"
+        self.stream.write(("\r" + line) if self.tty else line + "\n")
+        self.stream.flush()
+
+
+def train(config: RunConfig, log: Callable[[str], None] = lambda s: None) -> "dict[str, float]":
+    """Run (or resume) training; returns the best validation metrics."""
+    torch.set_num_threads(config.train.threads)
+    out = Path(config.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
+    sources = Sources(*(load_pool(config.pool_dir(split)) if config.pool_count(split) else None
+                        for split in ("train", "exact")))
+    val_pool = load_pool(config.pool_dir("val")) if config.pool.val_count else None
+    log("building validation scenes and sets")
+    val_sets = validation_sets(config, SceneBank(config.val_data), val_pool)
+    model = make_pose_net(config)
+    optim = torch.optim.Adam(model.parameters(), lr=config.train.lr, weight_decay=config.train.weight_decay)
+    step, best, elapsed_before = 0, {"val_loss": float("inf")}, 0.0
+    resume = out / "resume.pt"
+    if resume.exists():
+        state = torch.load(resume, map_location="cpu", weights_only=True)
+        if state["config"] != config.to_dict():
+            raise ValueError(f"{resume} was written by a run with other settings; use another out_dir or delete it")
+        model.load_state_dict(state["model"])
+        optim.load_state_dict(state["optim"])
+        torch.set_rng_state(state["torch_rng"])
+        step, best, elapsed_before = state["step"], state["best"], state["elapsed_s"]
+        log(f"resumed at step {step} (best val_loss {best['val_loss']:.4f})")
+    fn = loss_fn(config)
+    bar = ProgressBar(config.train.steps)
+    t_start = time.perf_counter()
+    last_save = t_start
+    first = step
+    running: Optional[np.ndarray] = None
+
+    def elapsed() -> float:
+        return elapsed_before + time.perf_counter() - t_start
+
+    def save_resume() -> None:
+        _atomic_torch_save({"model": model.state_dict(), "optim": optim.state_dict(), "step": step,
+                            "torch_rng": torch.get_rng_state(), "best": best, "elapsed_s": elapsed(),
+                            "config": config.to_dict()}, resume)
+
+    model.train()
+    limit_s = config.train.max_minutes * 60.0 if config.train.max_minutes else float("inf")
+    while step < config.train.steps and elapsed() < limit_s:
+        batch = training_batch(step, config, sources)
+        for g in optim.param_groups:
+            g["lr"] = learning_rate(step, config)
+        lt, lr_ = fn(model(batch.inputs), batch.target, batch.weight)
+        loss = lt + lr_
+        optim.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(model.parameters(), config.train.grad_clip)
+        optim.step()
+        step += 1
+        cur = np.array([lt.item(), lr_.item()])
+        running = cur if running is None else 0.98 * running + 0.02 * cur
+        bar.update(step, first, f"loss_t {running[0]:.3f} loss_r {running[1]:.3f} lr {learning_rate(step - 1, config):.1e}")
+        if step % config.train.val_every == 0 or step == config.train.steps:
+            metrics = validate(model, val_sets, config)
+            record = {"step": step, "elapsed_s": round(elapsed(), 1), "train_loss_t": float(running[0]),
+                      "train_loss_r": float(running[1]), **metrics}
+            with open(out / "history.jsonl", "a") as fh:
+                fh.write(json.dumps(record) + "\n")
+            log(f"step {step}: val_loss {metrics['val_loss']:.4f} " + " ".join(
+                f"{k}={v:.3f}" for k, v in metrics.items() if k.endswith("median")))
+            if metrics["val_loss"] < best["val_loss"]:
+                best = record
+                save_best(model, config, out / "best.pt", {"step": step, "elapsed_s": record["elapsed_s"],
+                                                           "validation": metrics, "config": config.to_dict()})
+            save_resume()
+            last_save = time.perf_counter()
+        elif time.perf_counter() - last_save > config.train.resume_every_s:
+            save_resume()
+            last_save = time.perf_counter()
+    save_resume()
+    log(f"stopped at step {step} after {elapsed() / 60:.1f} min; best val_loss {best['val_loss']:.4f} at step {best.get('step')}")
+    return best

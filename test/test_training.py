@@ -1,0 +1,193 @@
+"""Training code: RCR consistency, loss invariances, determinism, a falling loss and the CLI smoke run."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from tartanvo_ros.geometry import R_TARTAN_OPTICAL, make_transform, matrix_from_rotvec
+from tartanvo_ros.preprocess import Intrinsics, intrinsics_layer
+from tartanvo_ros.training.flow import augment_flow, flow_from_depth, parallax_px, rotation_flow
+from tartanvo_ros.training.loss import plain_loss, pose_target, up_to_scale_loss
+from tartanvo_ros.training.rcr import CropResize, apply_crop_resize, random_crop_resize
+
+ROOT = Path(__file__).resolve().parents[1]
+K = Intrinsics(300.0, 310.0, 331.0, 214.0, 640, 448)
+PLANE_N = np.array([0.15, -0.25, 1.0])
+PLANE_D = 3.0  # plane n . p = d in camera 1 (metres)
+
+
+def plane_depth(k: Intrinsics) -> np.ndarray:
+    """Optical depth (m) of the plane at the quarter cells of camera ``k``."""
+    layer = intrinsics_layer(k).astype(np.float64)
+    return PLANE_D / (PLANE_N[0] * layer[0] + PLANE_N[1] * layer[1] + PLANE_N[2])
+
+
+def motion(rotvec_deg: "tuple[float, float, float]", t: "tuple[float, float, float]") -> np.ndarray:
+    return make_transform(matrix_from_rotvec(np.radians(rotvec_deg)), t)
+
+
+def test_flow_from_depth_matches_a_homography() -> None:
+    T = motion((1.0, -2.0, 0.5), (0.05, -0.02, 0.1))
+    flow, valid = flow_from_depth(K, plane_depth(K), T)
+    assert valid.all()
+    kk = np.array([[K.fx, 0, K.cx], [0, K.fy, K.cy], [0, 0, 1.0]])
+    R21, t21 = T[:3, :3].T, -T[:3, :3].T @ T[:3, 3]
+    H = kk @ (R21 + np.outer(t21, PLANE_N / PLANE_D)) @ np.linalg.inv(kk)
+    ys, xs = np.mgrid[0:112, 0:160] * 4.0 + 1.5  # full-resolution pixel centres of the quarter cells
+    p = np.stack([xs, ys, np.ones_like(xs)], -1) @ H.T
+    expected = np.stack([p[..., 0] / p[..., 2] - xs, p[..., 1] / p[..., 2] - ys])
+    np.testing.assert_allclose(flow, expected, atol=1e-3)
+
+
+def test_rcr_flow_equals_flow_rendered_with_the_cropped_intrinsics() -> None:
+    T = motion((0.8, 1.5, -0.4), (0.03, 0.01, 0.08))
+    flow, _ = flow_from_depth(K, plane_depth(K), T)
+    layer = intrinsics_layer(K)
+    crop = CropResize(1.7, 1.8, 101.3, 63.7)
+    new_flow, new_layer = apply_crop_resize(torch.from_numpy(flow)[None].double(), torch.from_numpy(layer)[None].double(), [crop])
+    k2 = crop.apply_to_intrinsics(K)
+    expected_flow, _ = flow_from_depth(k2, plane_depth(k2), T)
+    np.testing.assert_allclose(new_layer[0].numpy(), intrinsics_layer(k2), atol=1e-5)
+    err = np.abs(new_flow[0].numpy() - expected_flow)
+    assert err.max() < 0.05, f"RCR flow differs from re-rendered flow by {err.max():.3f} px"
+    # the scaling of the flow values matters: without it the error is large
+    unscaled = new_flow[0].numpy() / np.array([crop.sx, crop.sy])[:, None, None]
+    assert np.abs(unscaled - expected_flow).max() > 1.0
+
+
+def test_random_crops_stay_inside_the_image() -> None:
+    rng = np.random.default_rng(3)
+    layer = torch.from_numpy(intrinsics_layer(K))[None].double()
+    for _ in range(50):
+        crop = random_crop_resize(rng, (1.0, 2.5), 0.1, 1.0)
+        _, new_layer = apply_crop_resize(torch.zeros(1, 2, 112, 160, dtype=torch.float64), layer, [crop])
+        np.testing.assert_allclose(new_layer[0].numpy(), intrinsics_layer(crop.apply_to_intrinsics(K)), atol=1e-5)
+
+
+def test_pose_target_is_in_the_tartanair_frame() -> None:
+    forward = pose_target(make_transform(np.eye(3), (0.0, 0.0, 0.13)))  # optical z = TartanAir x
+    np.testing.assert_allclose(forward, [1, 0, 0, 0, 0, 0], atol=1e-12)
+    yaw = pose_target(make_transform(matrix_from_rotvec((0.0, 0.013, 0.0)), np.zeros(3)))  # about optical y
+    np.testing.assert_allclose(yaw, [0, 0, 0, 0, 0, 1], atol=1e-9)
+    assert np.allclose(R_TARTAN_OPTICAL @ [0, 1, 0], [0, 0, 1])
+
+
+def test_up_to_scale_loss_is_invariant_to_translation_scale() -> None:
+    g = torch.Generator().manual_seed(0)
+    pred, target = torch.randn(16, 6, generator=g), torch.randn(16, 6, generator=g)
+    w = torch.rand(16, generator=g)
+    scaled_pred, scaled_target = pred.clone(), target.clone()
+    scaled_pred[:, :3] *= 0.2
+    scaled_target[:, :3] *= 3.7
+    for a, b in zip(up_to_scale_loss(pred, target, w), up_to_scale_loss(scaled_pred, scaled_target, w)):
+        assert torch.allclose(a, b, atol=1e-6)
+    assert not torch.allclose(plain_loss(pred, target, w)[0], plain_loss(scaled_pred, scaled_target, w)[0])
+
+
+def test_parallax_of_a_pure_rotation_is_zero() -> None:
+    T = motion((2.0, -1.0, 0.5), (0.0, 0.0, 0.0))
+    flow, valid = flow_from_depth(K, plane_depth(K), T)
+    np.testing.assert_allclose(flow, rotation_flow(K, T[:3, :3]), atol=1e-4)
+    assert parallax_px(flow, K, T[:3, :3], valid) < 1e-4
+    T[:3, 3] = (0.1, 0.0, 0.0)
+    flow, valid = flow_from_depth(K, plane_depth(K), T)
+    assert parallax_px(flow, K, T[:3, :3], valid) > 5.0
+
+
+def test_flow_augmentation_is_deterministic_and_bounded() -> None:
+    flow, _ = flow_from_depth(K, plane_depth(K), motion((1, 1, 0), (0.02, 0, 0.05)))
+    a = augment_flow(flow, np.random.default_rng(5))
+    b = augment_flow(flow, np.random.default_rng(5))
+    np.testing.assert_array_equal(a, b)
+    assert np.median(np.abs(a - flow)) < 1.0
+    np.testing.assert_array_equal(augment_flow(flow, np.random.default_rng(5), strength=0.0), flow)
+
+
+def _plane_batch(seed: int, n: int) -> "tuple[torch.Tensor, torch.Tensor, torch.Tensor]":
+    """Stand-in data: plane-induced flow of random motions (inputs, targets, weights)."""
+    rng = np.random.default_rng(seed)
+    xs, ys, ws = [], [], []
+    for _ in range(n):
+        T = motion(tuple(rng.uniform(-3, 3, 3)), tuple(rng.uniform(-0.1, 0.1, 3)))
+        flow, _ = flow_from_depth(K, plane_depth(K), T)
+        xs.append(np.concatenate([flow / 20.0, intrinsics_layer(K)]))
+        ys.append(pose_target(T))
+        ws.append(1.0)
+    return torch.tensor(np.stack(xs)).float(), torch.tensor(np.stack(ys)).float(), torch.tensor(ws)
+
+
+@pytest.fixture()
+def one_thread():
+    """Run with one intra-op thread (two threads thrash badly on a loaded two-core machine)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_loss_falls_on_a_fixed_batch(one_thread: None) -> None:
+    from tartanvo_ros.network import VOFlowRes
+
+    torch.manual_seed(0)
+    net = VOFlowRes(width=0.125)
+    x, y, w = _plane_batch(0, 8)
+    opt = torch.optim.Adam(net.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(60):
+        lt, lr = up_to_scale_loss(net(x), y, w)
+        opt.zero_grad()
+        (lt + lr).backward()
+        opt.step()
+        losses.append((lt + lr).item())
+    late = float(np.mean(losses[-5:]))
+    assert late < 0.9 * losses[0], f"loss went {losses[0]:.3f} -> {late:.3f}"
+
+
+@pytest.fixture(scope="module")
+def smoke_config(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("train_smoke")
+    raw = yaml.safe_load((ROOT / "config" / "train_smoke.yaml").read_text())
+    raw["out_dir"] = str(tmp / "run")
+    raw["pool"]["dir"] = str(tmp / "pool")
+    path = tmp / "smoke.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def test_smoke_training_writes_a_loadable_checkpoint(smoke_config: Path, one_thread: None) -> None:
+    from tartanvo_ros.checkpoint import load_checkpoint
+    from tartanvo_ros.network import DISMatcher
+    from tartanvo_ros.training.cli import main
+    from tartanvo_ros.training.config import load_config
+
+    export = smoke_config.parent / "exported.pt"
+    assert main(["--config", str(smoke_config), "--export", str(export)]) == 0
+    config = load_config(smoke_config)
+    model = load_checkpoint(export)
+    assert isinstance(model.flowNet, DISMatcher)
+    meta = model.metadata
+    assert meta.matcher == "dis" and meta.pose_width == config.pose_width
+    assert "synthetic" in meta.trained_on and meta.training["step"] >= 1
+    history = (Path(config.out_dir) / "history.jsonl").read_text().splitlines()
+    assert len(history) == config.train.steps // config.train.val_every
+    with torch.inference_mode():
+        pose = model.pose_from_flow(torch.zeros(1, 2, 112, 160), torch.from_numpy(intrinsics_layer(K))[None])
+    assert torch.isfinite(pose).all()
+
+
+def test_batches_and_initial_weights_are_deterministic(smoke_config: Path) -> None:
+    from tartanvo_ros.training.config import load_config
+    from tartanvo_ros.training.pool import load_pool
+    from tartanvo_ros.training.trainer import Sources, make_pose_net, training_batch
+
+    config = load_config(smoke_config)  # pools exist: made by the smoke test (module fixture order)
+    sources = Sources(load_pool(config.pool_dir("train")), load_pool(config.pool_dir("exact")))
+    a, b, c = (training_batch(s, config, sources) for s in (3, 3, 4))
+    assert torch.equal(a.inputs, b.inputs) and torch.equal(a.target, b.target)
+    assert not torch.equal(a.inputs, c.inputs)
+    sa, sb = make_pose_net(config).state_dict(), make_pose_net(config).state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
