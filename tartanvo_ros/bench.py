@@ -6,7 +6,8 @@ its peak RSS is its own. Cases:
 - ``official-plain``: the published two-stage network as a plain port: both images' feature pyramids
   recomputed for every pair, straightforward per-displacement correlation.
 - ``official-optimised``: the same network streaming (each frame encoded once, the previous frame's
-  pyramid cached), vectorised correlation, ``inference_mode``.
+  pyramid cached), matmul-based correlation, the concatenation-free decoder with the 2-channel
+  predictors as matrix products (``PWCDCNet.fast``), ``inference_mode``.
 - ``matching-only`` / ``pose-only``: the two stages of the published network alone (640x448).
 - ``default-pipeline``: the bundled default (DIS matcher + our pose network) through ``VOSession`` on
   752x480 frames (EuRoC size), pre/post-processing included.
@@ -72,6 +73,7 @@ def _official_model(device: torch.device, plain: bool) -> VONet:
     torch.manual_seed(0)
     model = VONet().eval().to(device)
     model.flowNet.correlation_fn = correlation_reference if plain else correlation
+    model.flowNet.fast = not plain
     return model
 
 

@@ -86,9 +86,14 @@ def golden_inputs():
     )
 
 
-def test_full_network_golden(golden_model, golden_inputs):
-    with torch.inference_mode():
-        flow, pose = golden_model(*golden_inputs)
+@pytest.mark.parametrize("fast", [True, False], ids=["optimised-decoder", "plain-decoder"])
+def test_full_network_golden(golden_model, golden_inputs, fast):
+    golden_model.flowNet.fast = fast
+    try:
+        with torch.inference_mode():
+            flow, pose = golden_model(*golden_inputs)
+    finally:
+        golden_model.flowNet.fast = True
     expected = golden_outputs()
     assert flow.shape == (1, 2, 112, 160) and pose.shape == (1, 6)
     assert rel_error(flow.numpy(), expected["flow"]) < REL_TOL
@@ -101,10 +106,12 @@ def test_streaming_features_and_plain_correlation_give_the_same_outputs(golden_m
     with torch.inference_mode():
         flow_fast, pose_fast = golden_model.forward_features(golden_model.encode(im1), golden_model.encode(im2), layer)
         golden_model.flowNet.correlation_fn = correlation_reference
+        golden_model.flowNet.fast = False
         try:
             flow_plain, pose_plain = golden_model(im1, im2, layer)
         finally:
             golden_model.flowNet.correlation_fn = correlation
+            golden_model.flowNet.fast = True
     assert rel_error(flow_fast.numpy(), flow_plain.numpy()) < 1e-4
     assert rel_error(pose_fast.numpy(), pose_plain.numpy()) < 1e-4
 
@@ -116,6 +123,27 @@ def test_batched_forward_equals_single(golden_model):
         both = golden_model.flowNet(im, im.flip(3))
         single = golden_model.flowNet(im[1:], im[1:].flip(3))
     torch.testing.assert_close(both[1:], single, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("dilation", [1, 4])
+def test_few_output_convolutions_equal_torch(dilation):
+    from tartanvo_ros.network.fastops import conv3x3_few_outputs, conv_transpose4x4s2_few_outputs
+
+    gen = torch.Generator().manual_seed(1)
+    x = torch.randn(2, 37, 9, 13, generator=gen)
+    w = torch.randn(2, 37, 3, 3, generator=gen)
+    b = torch.randn(2, generator=gen)
+    expected = torch.nn.functional.conv2d(x, w, b, padding=dilation, dilation=dilation)
+    torch.testing.assert_close(conv3x3_few_outputs(x, w, b, dilation), expected, rtol=1e-4, atol=1e-4)
+    wt = torch.randn(37, 2, 4, 4, generator=gen)
+    expected_t = torch.nn.functional.conv_transpose2d(x, wt, b, stride=2, padding=1)
+    torch.testing.assert_close(conv_transpose4x4s2_few_outputs(x, wt, b), expected_t, rtol=1e-4, atol=1e-4)
+
+
+def test_correlation_tile_size_does_not_change_results():
+    gen = torch.Generator().manual_seed(2)
+    f1, f2 = torch.randn(1, 8, 7, 45, generator=gen), torch.randn(1, 8, 7, 45, generator=gen)
+    torch.testing.assert_close(correlation(f1, f2, tile=8), correlation(f1, f2, tile=64), rtol=1e-5, atol=1e-6)
 
 
 def test_warp_zero_flow_is_identity_and_outside_is_zero():

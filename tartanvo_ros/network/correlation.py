@@ -11,6 +11,8 @@ import torch
 import torch.nn.functional as F
 
 MAX_DISPLACEMENT = 4
+CORRELATION_TILE = 32
+"""Columns per tile of the matmul-based correlation (a speed setting; results do not depend on it)."""
 
 
 def _check(f1: torch.Tensor, f2: torch.Tensor) -> None:
@@ -34,18 +36,31 @@ def correlation_reference(f1: torch.Tensor, f2: torch.Tensor, max_displacement: 
     return torch.stack(out, dim=1) / c
 
 
-def correlation(f1: torch.Tensor, f2: torch.Tensor, max_displacement: int = MAX_DISPLACEMENT) -> torch.Tensor:
-    """Vectorised correlation: every displacement in one contraction, no Python loop.
+def correlation(
+    f1: torch.Tensor, f2: torch.Tensor, max_displacement: int = MAX_DISPLACEMENT, tile: int = CORRELATION_TILE
+) -> torch.Tensor:
+    """Matmul-based correlation: banded tile products, no Python loop over displacements.
 
-    ``f2`` is padded once and unfolded along x and y into ``(2d+1)^2`` windows (a strided view), and
-    the channel reduction for all 81 displacements is a single ``einsum``.
+    For every row offset ``dy`` and every tile of ``tile`` columns, one small matrix product
+    ``f1_tile (tile x C) @ f2_window^T (C x (tile + 2d))`` gives all horizontal offsets at once; the
+    ``2d+1`` diagonals of each product are the correlation values. All tiles and row offsets go through
+    a single batched ``matmul`` (about ``(tile + 2d) / (2d + 1)`` times the minimal multiply count, in
+    exchange for GEMM efficiency).
     """
     _check(f1, f2)
     d = max_displacement
     k = 2 * d + 1
     b, c, h, w = f1.shape
-    f2p = F.pad(f2, (d, d, d, d))  # (B, C, H+2d, W+2d)
-    # windows[b, c, y, x, j, i] = f2p[b, c, y + i, x + j]
-    windows = f2p.unfold(3, k, 1).unfold(2, k, 1)  # (B, C, H, W, k, k)
-    out = torch.einsum("bchw,bchwji->bijhw", f1, windows)
-    return out.reshape(b, k * k, h, w) / c
+    n_tiles = -(-w // tile)
+    wt = n_tiles * tile
+    a = F.pad(f1, (0, wt - w)).permute(0, 2, 3, 1).reshape(b, h, n_tiles, tile, c)
+    f2p = F.pad(f2, (d, d + wt - w, d, d)).permute(0, 2, 3, 1).contiguous()  # (B, H+2d, Wt+2d, C)
+    s = f2p.stride()
+    # windows[b, i, y, t] = f2p[b, y + i, t*tile : t*tile + tile + 2d, :]  (overlapping strided view)
+    windows = f2p.as_strided((b, k, h, n_tiles, tile + 2 * d, c), (s[0], s[1], s[1], tile * s[2], s[2], s[3]))
+    scores = torch.matmul(a.unsqueeze(1), windows.transpose(-1, -2)).contiguous()  # (B, k, H, T, tile, tile+2d)
+    st = scores.stride()
+    # band[..., x, j] = scores[..., x, x + j]: the displacement dx = j - d of column x
+    band = scores.as_strided((b, k, h, n_tiles, tile, k), (st[0], st[1], st[2], st[3], st[4] + st[5], st[5]))
+    out = band.reshape(b, k, h, wt, k)[:, :, :, :w, :]
+    return out.permute(0, 1, 4, 2, 3).reshape(b, k * k, h, w) / c

@@ -5,6 +5,13 @@ exactly, so the published weights load unchanged. The forward pass is split into
 per-image feature pyramid) and ``decode`` (correlation + coarse-to-fine estimation) so a streaming
 caller can encode each frame once and reuse its pyramid for the next pair.
 
+``decode`` has two implementations of the same function: the plain port (``fast=False``: the authors'
+sequence of ``torch.cat`` and layers) and the optimised one used by default for inference (``fast=True``:
+each densely connected block is one preallocated buffer that every convolution reads a contiguous
+channel slice of and writes its output into, so nothing is concatenated; LeakyReLU in place; the
+2-channel flow/feature predictors as single matrix products, see ``fastops``). Gradients flow through
+both, but training should use the plain one.
+
 Output: flow at 1/4 of the input resolution, in the network's normalised units (pixels of the
 full-resolution input divided by ``FLOW_NORM``).
 """
@@ -17,6 +24,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from .correlation import MAX_DISPLACEMENT, correlation
+from .fastops import conv3x3_few_outputs, conv_transpose4x4s2_few_outputs
 
 FLOW_NORM = 20.0
 """Flow of the published network is in pixels of the 640x448 input divided by this."""
@@ -69,9 +77,10 @@ def warp(x: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
 class PWCDCNet(nn.Module):
     """PWC-DC matching network; ``forward(im1, im2)`` with (B, 3, H, W) inputs, H and W multiples of 64."""
 
-    def __init__(self, md: int = MAX_DISPLACEMENT, correlation_fn: CorrelationFn = correlation) -> None:
+    def __init__(self, md: int = MAX_DISPLACEMENT, correlation_fn: CorrelationFn = correlation, fast: bool = True) -> None:
         super().__init__()
         self.correlation_fn = correlation_fn
+        self.fast = fast
         c = _ENCODER_CHANNELS
         self.conv1a = _conv(3, c[0], stride=2)
         self.conv1aa = _conv(c[0], c[0])
@@ -135,6 +144,9 @@ class PWCDCNet(nn.Module):
 
     def decode(self, pyr1: Pyramid, pyr2: Pyramid) -> torch.Tensor:
         """Flow (B, 2, H/4, W/4) from image 1 to image 2, normalised by ``FLOW_NORM``."""
+        return self._decode_fast(pyr1, pyr2) if self.fast else self._decode_plain(pyr1, pyr2)
+
+    def _decode_plain(self, pyr1: Pyramid, pyr2: Pyramid) -> torch.Tensor:
         corr = self.leakyRELU(self.correlation_fn(pyr1[5], pyr2[5]))
         x = self._dense_block(6, corr)
         flow = self.predict_flow6(x)
@@ -151,6 +163,51 @@ class PWCDCNet(nn.Module):
                 up_feat = getattr(self, f"upfeat{level}")(x)
         x = self.dc_conv4(self.dc_conv3(self.dc_conv2(self.dc_conv1(x))))
         return flow + self.dc_conv7(self.dc_conv6(self.dc_conv5(x)))
+
+    def _dense_block_fast(self, level: int, parts: List[torch.Tensor]) -> torch.Tensor:
+        """The dense block of ``level`` on ``cat(parts)``, written into one buffer (same result as ``_dense_block``)."""
+        first = parts[0]
+        b, _, h, w = first.shape
+        width_in = sum(p.shape[1] for p in parts)
+        total = width_in + sum(_DENSE_CHANNELS)
+        buf = first.new_empty((b, total, h, w))
+        start = total - width_in
+        offset = start
+        for part in parts:
+            buf[:, offset : offset + part.shape[1]] = part
+            offset += part.shape[1]
+        for i, cout in enumerate(_DENSE_CHANNELS):
+            conv = getattr(self, f"conv{level}_{i}")[0]
+            out = F.conv2d(buf[:, start:], conv.weight, conv.bias, padding=1)
+            start -= cout
+            F.leaky_relu(out, 0.1, inplace=True)
+            buf[:, start : start + cout] = out
+        return buf
+
+    def _leaky_conv(self, name: str, x: torch.Tensor) -> torch.Tensor:
+        conv = getattr(self, name)[0]
+        return F.leaky_relu(conv(x), 0.1, inplace=True)
+
+    def _decode_fast(self, pyr1: Pyramid, pyr2: Pyramid) -> torch.Tensor:
+        corr = F.leaky_relu(self.correlation_fn(pyr1[5], pyr2[5]), 0.1, inplace=True)
+        x = self._dense_block_fast(6, [corr])
+        flow = conv3x3_few_outputs(x, self.predict_flow6.weight, self.predict_flow6.bias)
+        up_flow = self.deconv6(flow)
+        up_feat = conv_transpose4x4s2_few_outputs(x, self.upfeat6.weight, self.upfeat6.bias)
+        for level in (5, 4, 3, 2):
+            f1, f2 = pyr1[level - 1], pyr2[level - 1]
+            warped = warp(f2, up_flow * _WARP_SCALE[level])
+            corr = F.leaky_relu(self.correlation_fn(f1, warped), 0.1, inplace=True)
+            x = self._dense_block_fast(level, [corr, f1, up_flow, up_feat])
+            predict = getattr(self, f"predict_flow{level}")
+            flow = conv3x3_few_outputs(x, predict.weight, predict.bias)
+            if level > 2:
+                up_flow = getattr(self, f"deconv{level}")(flow)
+                upfeat = getattr(self, f"upfeat{level}")
+                up_feat = conv_transpose4x4s2_few_outputs(x, upfeat.weight, upfeat.bias)
+        for i in range(1, 7):
+            x = self._leaky_conv(f"dc_conv{i}", x)
+        return flow + conv3x3_few_outputs(x, self.dc_conv7.weight, self.dc_conv7.bias)
 
     def forward(self, im1: torch.Tensor, im2: torch.Tensor) -> torch.Tensor:
         """Flow from ``im1`` to ``im2``; both (B, 3, H, W), BGR in [0, 1]."""
