@@ -224,7 +224,7 @@ def run_replay(args: argparse.Namespace, batch: bool) -> int:
     common = dict(choice=choice, gt=_gt_options(args), association=_association(args), max_frames=args.max_frames)
     if not batch and len(args.inputs) == 1:
         bar = ProgressBar(args.inputs[0].name, not args.quiet)
-        metrics = replay(args.inputs[0], args.out, runner, progress=bar, run_details=details, **common)
+        metrics = replay(args.inputs[0], args.out, runner, progress=bar, run_details=details, system=system, **common)
         _print_headline(args.out, metrics)
         return 0
     results: dict[str, dict[str, Result]] = {}
@@ -232,7 +232,7 @@ def run_replay(args: argparse.Namespace, batch: bool) -> int:
     for path, rec in zip(args.inputs, _unique_names(args.inputs)):
         bar = ProgressBar(rec, not args.quiet)
         try:
-            metrics = replay(path, args.out / rec, runner, progress=bar, run_details=details, **common)
+            metrics = replay(path, args.out / rec, runner, progress=bar, run_details=details, system=system, **common)
         except ReplayError as exc:
             failures.append(exc)
             sys.stderr.write(f"{PROG}: {rec}: {_one_line(exc)}\n")

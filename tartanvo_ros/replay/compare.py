@@ -65,7 +65,11 @@ def score_recording(
             )
             aligned[system] = scored.evaluation.estimate_sim3_positions
     if aligned:
-        plot_overlay(folder / "overlay.png", gt.trajectory.positions, aligned, title=f"{recording} (Sim(3) aligned)")
+        stamps = gt.trajectory.stamps_ns
+        first, last = recording_span_ns or (int(stamps[0]), int(stamps[-1]))
+        inside = (stamps >= first) & (stamps <= last)
+        reference = gt.trajectory.positions[inside] if inside.any() else gt.trajectory.positions
+        plot_overlay(folder / "overlay.png", reference, aligned, title=f"{recording} (Sim(3) aligned)")
     return results
 
 

@@ -202,8 +202,12 @@ def replay(
     max_frames: Optional[int] = None,
     progress: Optional[Callable[[int, int], None]] = None,
     run_details: Optional[dict[str, Any]] = None,
+    system: str = "TartanVO replay",
 ) -> dict[str, Any]:
-    """Replay ``path`` with ``runner`` and write the results folder ``out``; returns the metrics written."""
+    """Replay ``path`` with ``runner`` and write the results folder ``out``; returns the metrics written.
+
+    ``system`` names the run in titles (plots, summary).
+    """
     check_replaceable(out)
     inputs = open_inputs(path, choice, gt)
     total = inputs.frame_count if max_frames is None else min(max_frames, inputs.frame_count)
@@ -222,7 +226,7 @@ def replay(
         "frames_rejected": result.frames_rejected,
         "frames_dropped": result.dropped_frames,
     }
-    title = f"{inputs.recording.name}: TartanVO replay"
+    title = f"{inputs.recording.name}: {system}"
     with staged_dir(out) as stage:
         if inputs.ground_truth is None:
             return _write_unscored(stage, estimate, result, title, details, extra)

@@ -1,0 +1,114 @@
+"""Offline replay speed (a benchmark, not a test): a 30 s EuRoC-like recording, 600 frames of 752x480.
+
+``python -m tartanvo_ros.replay.benchmark [--checkpoint FILE] [--frames 600] [--distinct 20] [--threads 2]``
+
+Renders ``distinct`` frames with the synthetic renderer and repeats them (new stamps, 20 Hz) into a EuRoC
+ASL folder of ``frames`` images (rendering 600 frames would take longer than replaying them), then times:
+
+- ``read_rectify_s``: reading the PNGs and rectifying them (plumb_bob), no network;
+- ``replay_loop_s``: the offline loop through the pipeline (``runtime_s`` of ``metrics.json``);
+- ``replay_total_s``: the whole ``replay()`` call: opening, model load excluded, loop, results written.
+
+Without ``--checkpoint`` the bundled model is used if installed, else a random-weight model of the
+bundled architecture (DIS matcher, half-width pose network): timing does not depend on weight values.
+Prints one JSON object.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+
+def make_recording(folder: Path, frames: int, distinct: int, seed: int = 0) -> Path:
+    """A EuRoC ASL folder of ``frames`` images at 20 Hz cycling ``distinct`` rendered 752x480 frames; no ground truth."""
+    from tartanvo_ros.synthetic.bags import euroc_spec
+    from tartanvo_ros.synthetic.euroc import write_euroc
+
+    spec = euroc_spec(n_frames=distinct, seed=seed)
+    mav0 = write_euroc(folder, spec)
+    shutil.rmtree(mav0 / "state_groundtruth_estimate0")
+    names = [f"{s}.png" for s in spec.stamps_ns()]
+    step = round(1e9 / spec.rate_hz)
+    rows = ["#timestamp [ns],filename"]
+    rows += [f"{spec.start_ns + i * step},{names[i % distinct]}" for i in range(frames)]
+    (mav0 / "cam0" / "data.csv").write_text("\n".join(rows) + "\n")
+    return folder
+
+
+def _model(checkpoint: Optional[Path]) -> tuple[Any, str]:
+    from tartanvo_ros.checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
+
+    path = checkpoint or default_checkpoint_path()
+    if path.exists():
+        return load_checkpoint(path), str(path)
+    meta = ModelMetadata(matcher="dis", pose_width=0.5, trained_on="random init (benchmark)")
+    model = build_model(meta)
+    model.metadata = meta
+    return model.eval(), "random weights, DIS matcher, pose_width 0.5 (bundled model not installed)"
+
+
+class _NoMotion:
+    """A motion source that does nothing (times reading and rectification alone)."""
+
+    def process(self, bgr: np.ndarray, stamp_ns: int, k: object) -> None:
+        return None
+
+
+def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int) -> dict[str, Any]:
+    """Build the recording in a temp folder, time the stages, return the numbers."""
+    import torch
+
+    from tartanvo_ros.pipeline import PipelineConfig, VOSession
+    from tartanvo_ros.replay.harness import offline_runner, replay
+    from tartanvo_ros.replay.offline import PipelineMotion, run_offline
+    from tartanvo_ros.replay.recording import EuRoCRecording
+
+    torch.set_num_threads(threads)
+    with tempfile.TemporaryDirectory(prefix="replay_bench_") as tmp:
+        folder = make_recording(Path(tmp) / "euroc", frames, distinct)
+        with EuRoCRecording(folder) as recording:
+            start = time.perf_counter()
+            run_offline(recording.frames(), _NoMotion())
+            read_rectify_s = time.perf_counter() - start
+        model, model_desc = _model(checkpoint)
+        runner = offline_runner(PipelineMotion(VOSession(model, PipelineConfig())))
+        start = time.perf_counter()
+        metrics = replay(folder, Path(tmp) / "out", runner)
+        total_s = time.perf_counter() - start
+    return {
+        "frames": frames,
+        "resolution": "752x480 (EuRoC cam0, plumb_bob, rectified per frame)",
+        "model": model_desc,
+        "torch_threads": threads,
+        "cpu": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "read_rectify_s": round(read_rectify_s, 2),
+        "replay_loop_s": round(float(metrics["runtime_s"]), 2),
+        "replay_total_s": round(total_s, 2),
+        "fps": round(frames / float(metrics["runtime_s"]), 1),
+        "target_s": 15.0,
+    }
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", type=Path)
+    p.add_argument("--frames", type=int, default=600)
+    p.add_argument("--distinct", type=int, default=20)
+    p.add_argument("--threads", type=int, default=2)
+    args = p.parse_args(argv)
+    print(json.dumps(run(args.checkpoint, args.frames, args.distinct, args.threads), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
