@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -205,4 +204,4 @@ def test_score_copes_with_a_missing_estimate(tmp_path, capsys):
     gt.write_text("0 0 0 0 0 0 0 1\n")
     _fails(["score", str(tmp_path / "missing.tum"), "--gt", str(gt), "--out", str(tmp_path / "o")],
            TrajectoryFileError.EXIT_CODE, capsys, "missing.tum")
-    shutil.rmtree(tmp_path / "o", ignore_errors=True)
+    assert not (tmp_path / "o").exists()

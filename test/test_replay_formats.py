@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +15,6 @@ from replay_support import (  # noqa: F401 - fixtures
     OracleMotion,
     camera_oracle,
     offset_args,
-    random_checkpoint,
     recordings,
     small_euroc_spec,
     small_realsense_spec,

@@ -52,7 +52,7 @@ def _model(checkpoint: Optional[Path]) -> tuple[Any, str]:
         return load_checkpoint(path), str(path)
     meta = ModelMetadata(matcher="dis", pose_width=0.5, trained_on="random init (benchmark)")
     model = build_model(meta)
-    model.metadata = meta
+    setattr(model, "metadata", meta)  # as load_checkpoint does
     return model.eval(), "random weights, DIS matcher, pose_width 0.5 (bundled model not installed)"
 
 

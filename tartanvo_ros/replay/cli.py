@@ -183,14 +183,14 @@ def _offline_runner(args: argparse.Namespace, checkpoint: Path, details: dict[st
     _check_checkpoint(args, checkpoint)
     import torch
 
-    from tartanvo_ros.checkpoint import load_checkpoint
+    from tartanvo_ros.checkpoint import ModelMetadata, load_checkpoint
     from tartanvo_ros.pipeline import PipelineConfig, VOSession
     from tartanvo_ros.replay.offline import PipelineMotion, run_offline
 
     torch.set_num_threads(args.threads)
     model = load_checkpoint(checkpoint, device=args.device, matcher=args.matcher)
     config = PipelineConfig(device=args.device, motion=args.motion)
-    meta = model.metadata
+    meta: ModelMetadata = getattr(model, "metadata")
     details["checkpoint"] = f"{checkpoint} (matcher {meta.matcher}, trained on {meta.trained_on})"
 
     def run(frames: Any, max_frames: Optional[int], progress: Any) -> Any:

@@ -374,17 +374,24 @@ class EuRoCRecording:
     def frames(self) -> Iterator[RawFrame]:
         """Frames of ``cam0`` in stamp order; missing or unreadable PNGs are skipped and counted."""
         for stamp_ns, png in self.images:
-            gray = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
-            if gray is None:
+            bgr = _png_bgr8(png)
+            if bgr is None:
                 self.skipped.add("missing or unreadable png")
-                continue
-            if gray.dtype != np.uint8:
-                gray = (gray >> 8).astype(np.uint8) if gray.dtype == np.uint16 else None
-            if gray is None or gray.shape[:2] != (self.camera.height, self.camera.width):
-                self.skipped.add("png of the wrong size or depth")
-                continue
-            bgr = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR) if gray.ndim == 2 else np.ascontiguousarray(gray[:, :, :3])
-            yield RawFrame(stamp_ns, bgr, self.camera, False)
+            elif bgr.shape[:2] != (self.camera.height, self.camera.width):
+                self.skipped.add("png of the wrong size")
+            else:
+                yield RawFrame(stamp_ns, bgr, self.camera, False)
+
+
+def _png_bgr8(path: Path) -> Optional[npt.NDArray[np.uint8]]:
+    """A PNG as (H, W, 3) uint8 BGR (16-bit keeps the high byte, as ``image_to_bgr8``); None if unreadable."""
+    pixels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if pixels is None or pixels.dtype not in (np.uint8, np.uint16):
+        return None
+    gray8 = (pixels.astype(np.uint16) >> 8).astype(np.uint8) if pixels.dtype == np.uint16 else pixels.astype(np.uint8)
+    if gray8.ndim == 2:
+        return np.asarray(cv2.cvtColor(gray8, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
+    return np.ascontiguousarray(gray8[:, :, :3])
 
 
 def open_recording(path: Path) -> BagRecording | EuRoCRecording:
