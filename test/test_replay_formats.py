@@ -175,3 +175,52 @@ def test_written_trajectories_are_associated_camera_poses(recordings, tmp_path):
     for stamp, pose in zip(gt.stamps_ns, gt.poses):
         np.testing.assert_allclose(pose, truth.pose(spec.time_s(int(stamp))), atol=1e-6)
     np.testing.assert_allclose(est.poses[0], np.eye(4), atol=1e-12)
+
+
+def _copy_without(source, target, drop: set[str]):
+    """Copy a ROS 2 bag, leaving out the topics in ``drop``."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with AnyReader([source], default_typestore=store) as reader, Writer(target, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        keep = [c for c in reader.connections if c.topic not in drop]
+        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in keep}
+        for connection, stamp, raw in reader.messages(connections=keep):
+            writer.write(out[connection.id], stamp, raw)
+    return target
+
+
+def test_bag_without_camera_info_takes_a_sensor_yaml(recordings, tmp_path, capsys):
+    """Like the real EuRoC bags: no CameraInfo; the calibration comes from cam0/sensor.yaml (--camera-yaml)."""
+    bag = _copy_without(recordings["mcap"], tmp_path / "no_info", {"/cam0/camera_info"})
+    assert main([str(bag), "--out", str(tmp_path / "x")]) == 5
+    assert "--camera-yaml" in capsys.readouterr().err
+    yaml_path = recordings["euroc_folder"] / "mav0" / "cam0" / "sensor.yaml"
+    choice = TopicChoice(camera_yaml=yaml_path)
+    metrics = replay(bag, tmp_path / "out", offline_runner(camera_oracle(small_euroc_spec())), choice=choice, gt=VICON)
+    _assert_zero(metrics)
+    assert metrics["run"]["calibration"] == str(yaml_path)
+
+
+def test_recording_without_ground_truth_is_replayed_unscored(recordings, tmp_path):
+    bag = _copy_without(recordings["mcap"], tmp_path / "no_gt", {"/vicon/firefly_sbx/firefly_sbx"})
+    metrics = replay(bag, tmp_path / "out", offline_runner(camera_oracle(small_euroc_spec())))
+    assert "ate_sim3_rmse_m" not in metrics and metrics["frames_tracked"] == 12
+    assert {p.name for p in (tmp_path / "out").iterdir()} == {"estimate_tum.txt", "metrics.json", "summary.md", "bag"}
+    assert "No ground truth: not scored." in (tmp_path / "out" / "summary.md").read_text()
+    assert len(read_tum(tmp_path / "out" / "estimate_tum.txt")) == 12
+
+
+@pytest.mark.parametrize(
+    "image_topic",
+    ["/cam0/image_raw", "/camera/camera/infra1/image_rect_raw", "/camera/infra1/image_rect_raw",
+     "/camera/camera/color/image_raw", "/camera/color/image_raw"],
+)
+def test_known_image_topics_are_detected_among_others(image_topic):
+    from tartanvo_ros.replay.recording import IMAGE_TOPICS, IMAGE_TYPE, TopicInfo, camera_info_topic_for, pick_topic
+
+    topics = [TopicInfo("/camera/camera/depth/image_rect_raw", IMAGE_TYPE, 5), TopicInfo(image_topic, IMAGE_TYPE, 5)]
+    assert pick_topic(topics, None, IMAGE_TOPICS, (IMAGE_TYPE,), "image").name == image_topic
+    assert camera_info_topic_for(image_topic) == image_topic.rsplit("/", 1)[0] + "/camera_info"

@@ -114,3 +114,15 @@ def test_offline_and_live_give_the_same_trajectory(recordings, random_checkpoint
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["frames_dropped"] == 0 and metrics["frames_tracked"] == 10
     assert metrics["run"]["mode"] == "live (tartanvo_node, lockstep)"
+
+
+def test_live_mode_reports_a_node_that_cannot_start(recordings, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("ROS_DOMAIN_ID", "92")
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(b"not a checkpoint")
+    assert _run([str(recordings["mcap"]), "--out", str(tmp_path / "o"), "--checkpoint", str(broken), "--gt-offset", *OFFSET,
+                 "--live"]) == 10
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("tartanvo-replay: error: tartanvo_node exited with code 1") and "cannot load checkpoint" in err
+    assert not (tmp_path / "o").exists()

@@ -93,6 +93,8 @@ def replay_parser(prog: str = PROG) -> argparse.ArgumentParser:
     _gt_args(p, required=False)
     p.add_argument("--image-topic", help="image topic (default: auto-detected)")
     p.add_argument("--camera-info-topic", help="camera_info topic (default: next to the image topic)")
+    p.add_argument("--camera-yaml", type=Path,
+                   help="calibration for bags without camera_info: a EuRoC/Kalibr-style sensor.yaml (e.g. mav0/cam0/sensor.yaml)")
     p.add_argument("--rectified", choices=("auto", "true", "false"), default="auto",
                    help="images already rectified? auto: from the topic name (image_rect*)")
     p.add_argument("--checkpoint", type=Path, help="model file, official or ours (default: the bundled model)")
@@ -220,7 +222,7 @@ def run_replay(args: argparse.Namespace, batch: bool) -> int:
         raise ReplayError("--out DIR is required (or --list)")
     runner, details, system = _make_runner(args)
     rectified = None if args.rectified == "auto" else args.rectified == "true"
-    choice = TopicChoice(args.image_topic, args.camera_info_topic, args.gt_topic, rectified)
+    choice = TopicChoice(args.image_topic, args.camera_info_topic, args.gt_topic, rectified, args.camera_yaml)
     common = dict(choice=choice, gt=_gt_options(args), association=_association(args), max_frames=args.max_frames)
     if not batch and len(args.inputs) == 1:
         bar = ProgressBar(args.inputs[0].name, not args.quiet)

@@ -10,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from tartanvo_ros.evaluation.io import read_euroc_groundtruth, write_json, write_tum
-from msg_adapters import is_rectified_topic
+from msg_adapters import CameraModel, is_rectified_topic
 from tartanvo_ros.evaluation.report import summary_markdown
 from tartanvo_ros.replay.errors import GroundTruthError, TopicError, TrajectoryFileError
 from tartanvo_ros.replay.offline import MotionSource, Progress, RunResult, run_offline
@@ -23,10 +23,12 @@ from tartanvo_ros.replay.recording import (
     EuRoCRecording,
     RawFrame,
     camera_info_topic_for,
+    euroc_camera_model,
     format_topics,
     is_bag,
     open_recording,
     pick_topic,
+    read_euroc_yaml,
 )
 from tartanvo_ros.replay.results import check_replaceable, details_markdown, staged_dir, write_odometry_bag, write_scored
 from tartanvo_ros.replay.scoring import AssociationConfig, score
@@ -45,12 +47,15 @@ Runner = Callable[[Iterator[RawFrame], Optional[int], Optional[Progress]], RunRe
 
 @dataclass(frozen=True)
 class TopicChoice:
-    """Topic overrides (None = auto-detect) and whether images are already rectified (None = from the name)."""
+    """Topic overrides (None = auto-detect), whether images are already rectified (None = from the name),
+    and a calibration file replacing CameraInfo."""
 
     image: Optional[str] = None
     camera_info: Optional[str] = None
     ground_truth: Optional[str] = None
     rectified: Optional[bool] = None
+    camera_yaml: Optional[Path] = None
+    """EuRoC/Kalibr-style ``sensor.yaml`` for bags without CameraInfo (the real EuRoC bags)."""
 
 
 @dataclass(frozen=True)
@@ -88,15 +93,24 @@ def _bag_frames(bag: BagRecording, choice: TopicChoice) -> tuple[Iterator[RawFra
     image = pick_topic(topics, choice.image, IMAGE_TOPICS, (IMAGE_TYPE,), "image")
     if image is None:
         raise TopicError(f"{bag.path}: no image topic found (tried {list(IMAGE_TOPICS)}); topics: {format_topics(topics)}")
-    info_name = choice.camera_info or camera_info_topic_for(image.name)
-    info = pick_topic(topics, info_name, (), (CAMERA_INFO_TYPE,), "camera_info")
     is_rect = is_rectified_topic(image.name) if choice.rectified is None else choice.rectified
-    details = {
-        "image topic": image.name,
-        "camera_info topic": info_name,
-        "rectification": "none (images already rectified)" if is_rect else "from camera_info when distorted",
-    }
-    return bag.frames(image, info, choice.rectified), image.count, details
+    details: dict[str, Any] = {"image topic": image.name}
+    camera: Optional[CameraModel] = None
+    info_name: Optional[str] = None
+    if choice.camera_yaml is not None:
+        camera = euroc_camera_model(read_euroc_yaml(choice.camera_yaml), choice.camera_yaml)
+        details["calibration"] = str(choice.camera_yaml)
+    else:
+        info_name = choice.camera_info or camera_info_topic_for(image.name)
+        if choice.camera_info is None and info_name not in {t.name for t in topics}:
+            raise TopicError(
+                f"{bag.path}: no camera_info for {image.name} (looked for {info_name}); topics: {format_topics(topics)}; "
+                "pass --camera-info-topic or --camera-yaml (a EuRoC/Kalibr-style sensor.yaml)"
+            )
+        pick_topic(topics, info_name, (), (CAMERA_INFO_TYPE,), "camera_info")
+        details["camera_info topic"] = info_name
+    details["rectification"] = "none (images already rectified)" if is_rect else "when the calibration has distortion"
+    return bag.frames(image.name, info_name, is_rect, camera), image.count, details
 
 
 def _recording_ground_truth(

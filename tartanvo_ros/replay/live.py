@@ -111,16 +111,18 @@ def _wait(recorder: _Recorder, predicate: Any, timeout_s: float, process: subpro
     with recorder.cond:
         while not predicate():
             if process.poll() is not None:
-                raise LiveModeError(f"tartanvo_node exited with code {process.returncode} while {what}: {_last_line(log)}")
+                raise LiveModeError(f"tartanvo_node exited with code {process.returncode} while {what}: {_node_log_line(log)}")
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                raise LiveModeError(f"timed out after {timeout_s:g} s {what}; node log: {_last_line(log)}")
+                raise LiveModeError(f"timed out after {timeout_s:g} s {what}; node log: {_node_log_line(log)}")
             recorder.cond.wait(min(remaining, 0.1))
 
 
-def _last_line(log: Path) -> str:
+def _node_log_line(log: Path) -> str:
+    """The node log's first ``[FATAL]``/``[ERROR]`` line, else its last line (for one-line error messages)."""
     lines = [line for line in log.read_text(errors="replace").splitlines() if line.strip()] if log.exists() else []
-    return lines[-1] if lines else "(no output)"
+    errors = [line for line in lines if "[FATAL]" in line or "[ERROR]" in line]
+    return (errors or lines or ["(no output)"])[0 if errors else -1]
 
 
 def _camera_info(msg_type: Any, frame: RawFrame, stamp: Any, header_type: Any) -> Any:

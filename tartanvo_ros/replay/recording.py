@@ -199,32 +199,31 @@ class BagRecording:
         times = [int(t) for _, t, _ in self._reader.messages(connections=connections)] if connections else []
         return (min(times), max(times)) if times else None
 
-    def frames(self, image_topic: TopicInfo, info_topic: Optional[TopicInfo], rectified: Optional[bool]) -> Iterator[RawFrame]:
-        """Decoded frames of ``image_topic``, each with the latest CameraInfo of ``info_topic`` before it.
+    def frames(
+        self, image_topic: str, info_topic: Optional[str], rectified: bool, camera: Optional[CameraModel] = None
+    ) -> Iterator[RawFrame]:
+        """Decoded frames of ``image_topic`` with ``camera``, or else the latest CameraInfo of ``info_topic``.
 
         Frames before the first CameraInfo use the first one (drivers may log an image just before its
-        CameraInfo). ``rectified`` None: decided from the topic name (``image_rect*``).
+        CameraInfo). ``rectified``: the pixels are already rectified (``image_rect*`` topics).
         """
-        if info_topic is None:
-            raise TopicError(
-                f"no camera_info for {image_topic.name} (looked for {camera_info_topic_for(image_topic.name)}); "
-                f"topics: {format_topics(self.topics())}; pass --camera-info-topic"
-            )
-        is_rect = is_rectified_topic(image_topic.name) if rectified is None else rectified
-        camera = self._first_camera(info_topic.name)
-        for topic, bag_ns, msg in self.messages([image_topic.name, info_topic.name]):
-            if topic == info_topic.name:
+        if camera is None:
+            if info_topic is None:
+                raise TopicError(f"{self.path}: neither a camera_info topic nor a calibration for {image_topic}")
+            camera = self._first_camera(info_topic)
+        topics = [image_topic] if info_topic is None else [image_topic, info_topic]
+        for topic, bag_ns, msg in self.messages(topics):
+            if topic == info_topic:
                 try:
                     camera = CameraModel.from_camera_info(msg)
                 except MsgAdapterError:
                     self.skipped.add("unusable camera_info")
                 continue
-            frame = _decode_frame(msg, bag_ns, camera, is_rect)
+            frame = _decode_frame(msg, bag_ns, camera, rectified)
             if frame is None:
                 self.skipped.add("undecodable image")
                 continue
             yield frame
-
 
     def _first_camera(self, info_topic: str) -> CameraModel:
         """The camera model of the first usable CameraInfo on ``info_topic`` (a separate, short read)."""
