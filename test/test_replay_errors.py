@@ -205,3 +205,14 @@ def test_score_copes_with_a_missing_estimate(tmp_path, capsys):
     _fails(["score", str(tmp_path / "missing.tum"), "--gt", str(gt), "--out", str(tmp_path / "o")],
            TrajectoryFileError.EXIT_CODE, capsys, "missing.tum")
     assert not (tmp_path / "o").exists()
+
+
+def test_module_entry_point_exit_code_and_single_line(tmp_path):
+    """``python -m tartanvo_ros.replay`` as a process: exit code of the error class, one stderr line."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "tartanvo_ros.replay", str(tmp_path / "missing.bag"), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == RecordingError.EXIT_CODE
+    assert done.stderr.splitlines() == [f"tartanvo-replay: error: input not found: {tmp_path / 'missing.bag'}"]

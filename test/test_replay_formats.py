@@ -224,3 +224,30 @@ def test_known_image_topics_are_detected_among_others(image_topic):
     topics = [TopicInfo("/camera/camera/depth/image_rect_raw", IMAGE_TYPE, 5), TopicInfo(image_topic, IMAGE_TYPE, 5)]
     assert pick_topic(topics, None, IMAGE_TOPICS, (IMAGE_TYPE,), "image").name == image_topic
     assert camera_info_topic_for(image_topic) == image_topic.rsplit("/", 1)[0] + "/camera_info"
+
+
+def test_offline_rectification_is_the_nodes(recordings):
+    """The frames the pipeline sees offline equal what tartanvo_node's CameraState makes of the same messages."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from msg_adapters import image_to_bgr8
+    from tartanvo_ros.node_camera import CameraState
+    from tartanvo_ros.replay.offline import rectified_input
+    from tartanvo_ros.replay.recording import BagRecording
+
+    with AnyReader([recordings["mcap"]], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        msgs = {}
+        for c, _, raw in reader.messages():
+            if c.topic in ("/cam0/image_raw", "/cam0/camera_info") and c.topic not in msgs:
+                msgs[c.topic] = reader.deserialize(raw, c.msgtype)
+    state = CameraState("auto", "/cam0/image_raw", None)
+    state.update_camera_info(msgs["/cam0/camera_info"])
+    node_bgr, node_k = state.prepare(image_to_bgr8(msgs["/cam0/image_raw"]))
+    with BagRecording(recordings["mcap"]) as bag:
+        frame = next(iter(bag.frames("/cam0/image_raw", "/cam0/camera_info", False)))
+        ours_bgr, ours_k = rectified_input(frame)
+    assert frame.camera.is_distorted
+    np.testing.assert_array_equal(ours_bgr, node_bgr)
+    assert ours_k == node_k
+    assert not np.array_equal(ours_bgr, frame.bgr)  # rectification did something

@@ -203,9 +203,11 @@ def _offline_runner(args: argparse.Namespace, checkpoint: Path, details: dict[st
 
 
 def _unique_names(inputs: Sequence[Path]) -> list[str]:
+    """Folder names for batch results: the recording's name, ``_2``, ``_3`` ... on repeats."""
     names: list[str] = []
     for path in inputs:
-        base = (path.stem if path.is_file() else path.name) or "recording"
+        folder = path.parent if path.name == "mav0" else path  # a EuRoC folder given as its mav0
+        base = (folder.stem if folder.is_file() else folder.name) or "recording"
         name, n = base, 2
         while name in names:
             name, n = f"{base}_{n}", n + 1
