@@ -191,3 +191,22 @@ def test_batches_and_initial_weights_are_deterministic(smoke_config: Path) -> No
     assert not torch.equal(a.inputs, c.inputs)
     sa, sb = make_pose_net(config).state_dict(), make_pose_net(config).state_dict()
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_an_interrupted_run_resumes_to_the_same_weights(smoke_config: Path, one_thread: None, tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from tartanvo_ros.training.config import load_config
+    from tartanvo_ros.training.trainer import train
+
+    base = load_config(smoke_config)  # pools exist: made by the smoke test (module fixture order)
+    straight = replace(base, out_dir=str(tmp_path / "straight"))
+    resumed = replace(base, out_dir=str(tmp_path / "resumed"))
+    train(straight)
+    train(resumed, max_new_steps=2)
+    assert torch.load(Path(resumed.out_dir) / "resume.pt", weights_only=True)["step"] == 2
+    train(resumed)
+    a = torch.load(Path(straight.out_dir) / "resume.pt", weights_only=True)
+    b = torch.load(Path(resumed.out_dir) / "resume.pt", weights_only=True)
+    assert a["step"] == b["step"] == base.train.steps
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])

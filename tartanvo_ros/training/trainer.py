@@ -230,8 +230,8 @@ class ProgressBar:
         self.stream.flush()
 
 
-def train(config: RunConfig, log: Callable[[str], None] = lambda s: None) -> "dict[str, float]":
-    """Run (or resume) training; returns the best validation metrics."""
+def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_new_steps: Optional[int] = None) -> "dict[str, float]":
+    """Run (or resume) training; returns the best validation metrics. ``max_new_steps`` stops this call early."""
     torch.set_num_threads(config.train.threads)
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -271,7 +271,7 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None) -> "di
 
     model.train()
     limit_s = config.train.max_minutes * 60.0 if config.train.max_minutes else float("inf")
-    while step < config.train.steps and elapsed() < limit_s:
+    while step < config.train.steps and elapsed() < limit_s and (max_new_steps is None or step - first < max_new_steps):
         batch = training_batch(step, config, sources)
         for g in optim.param_groups:
             g["lr"] = learning_rate(step, config)
