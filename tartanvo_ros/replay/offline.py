@@ -7,10 +7,12 @@ the pipeline (tests feed ground-truth motion to check the harness end to end).
 """
 from __future__ import annotations
 
+import queue
+import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-from typing import Optional, Protocol
+from typing import Optional, Protocol, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -52,6 +54,60 @@ def rectified_input(frame: RawFrame) -> tuple[npt.NDArray[np.uint8], Intrinsics]
     bgr = frame.bgr if frame.rectified else camera.rectify_image(frame.bgr)
     p = camera.rectified_intrinsics
     return np.ascontiguousarray(bgr), Intrinsics(p.fx, p.fy, p.cx, p.cy, p.width, p.height)
+
+
+PREFETCH_DEPTH = 4
+"""Frames decoded and rectified ahead of the pipeline by the reader thread (bounds memory)."""
+
+_Prepared = tuple[RawFrame, npt.NDArray[np.uint8], Intrinsics]
+
+
+class _End:
+    """Marks the end of the reader thread's stream."""
+
+
+def prefetched(frames: Iterable[RawFrame], depth: int = PREFETCH_DEPTH) -> Iterator[_Prepared]:
+    """Read and rectify frames in a background thread, ``depth`` ahead (decoding overlaps inference).
+
+    OpenCV and torch release the GIL, so the two overlap on a 2-core machine. An exception in the reader
+    is re-raised here, in order; abandoning the iterator stops the reader.
+    """
+    slots: "queue.Queue[Union[_Prepared, BaseException, _End]]" = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def put(item: "Union[_Prepared, BaseException, _End]") -> bool:
+        while not stop.is_set():
+            try:
+                slots.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def reader() -> None:
+        try:
+            for frame in frames:
+                bgr, k = rectified_input(frame)
+                if not put((frame, bgr, k)):
+                    return
+        except BaseException as exc:  # handed to the consumer, which re-raises it
+            put(exc)
+            return
+        put(_End())
+
+    thread = threading.Thread(target=reader, name="replay-reader", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item = slots.get()
+            if isinstance(item, _End):
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
 
 
 @dataclass(frozen=True)
@@ -103,10 +159,9 @@ def run_offline(
     has_origin = False
     nan_pose = np.full((4, 4), np.nan)
     start = time.perf_counter()
-    for frame in frames:
+    for frame, bgr, k in prefetched(frames):
         if max_frames is not None and len(stamps) >= max_frames:
             break
-        bgr, k = rectified_input(frame)
         try:
             motion = source.process(bgr, frame.stamp_ns, k)
         except InputError:
