@@ -116,7 +116,9 @@ class TartanVONode(Node):
         model, self._checkpoint_path = load_model(self._config)
         self._model_info = self._describe_model(model)
         self._stats = NodeStats()
-        self._session = VOSession(model, PipelineConfig(device=self._config.device, max_gap_ns=self._config.max_gap_ns))
+        self._session = VOSession(
+            model, PipelineConfig(device=self._config.device, max_gap_ns=self._config.max_gap_ns, motion=self._config.motion)
+        )
         self._integrator = TrajectoryIntegrator(T_base_cam=self._config.T_base_cam.copy())
         self._scale = self._make_scale_source(self._config)
         self._cov = self._cov_params(self._config)

@@ -45,6 +45,9 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("checkpoint", "", "Model file; empty = the bundled default model (the node exits if it is missing)"),
     ParamSpec("matcher", "", "Matching stage: '' = the checkpoint's own, 'network' (PWC-Net) or 'dis' (OpenCV DIS)",
               choices=("", "network", "dis")),
+    ParamSpec("motion", "network", "Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar "
+              "Gauss-Newton on the same flow) or 'essential' (classical RANSAC essential matrix on the same flow)",
+              choices=("network", "refined", "essential")),
     ParamSpec("device", "cpu", "Torch device: 'cpu', 'cuda' or 'cuda:N' (cuda without CUDA is a startup error)"),
     ParamSpec("num_threads", 2, "torch.set_num_threads for CPU inference", int_range=(1, 256)),
     ParamSpec("odom_frame", "odom", "header.frame_id of the outputs (REP-105 odom frame)"),
@@ -107,6 +110,7 @@ class NodeConfig:
 
     checkpoint: str
     matcher: Optional[str]
+    motion: str
     device: str
     num_threads: int
     odom_frame: str
@@ -226,6 +230,7 @@ def config_from_values(values: Mapping[str, ParamValue]) -> NodeConfig:
     return NodeConfig(
         checkpoint=str(merged["checkpoint"]),
         matcher=str(merged["matcher"]) or None,
+        motion=str(merged["motion"]),
         device=device,
         num_threads=int(merged["num_threads"]),  # type: ignore[arg-type]
         odom_frame=str(merged["odom_frame"]),
