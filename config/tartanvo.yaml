@@ -8,7 +8,7 @@
     # Matching stage: '' = the checkpoint's own, 'network' (PWC-Net) or 'dis' (OpenCV DIS)
     matcher: ""
     # Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar Gauss-Newton on the same flow) or 'essential' (classical RANSAC essential matrix on the same flow)
-    motion: "network"
+    motion: "refined"
     # Torch device: 'cpu', 'cuda' or 'cuda:N' (cuda without CUDA is a startup error)
     device: "cpu"
     # torch.set_num_threads for CPU inference

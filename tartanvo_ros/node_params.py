@@ -45,7 +45,7 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("checkpoint", "", "Model file; empty = the bundled default model (the node exits if it is missing)"),
     ParamSpec("matcher", "", "Matching stage: '' = the checkpoint's own, 'network' (PWC-Net) or 'dis' (OpenCV DIS)",
               choices=("", "network", "dis")),
-    ParamSpec("motion", "network", "Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar "
+    ParamSpec("motion", "refined", "Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar "
               "Gauss-Newton on the same flow) or 'essential' (classical RANSAC essential matrix on the same flow)",
               choices=("network", "refined", "essential")),
     ParamSpec("device", "cpu", "Torch device: 'cpu', 'cuda' or 'cuda:N' (cuda without CUDA is a startup error)"),

@@ -67,6 +67,8 @@ class _Frame:
 
 
 MOTION_SOURCES = ("network", "refined", "essential")
+ESSENTIAL_START_SUBSAMPLE = 3
+"""The essential-matrix start of the refinement uses every 3rd correspondence (RANSAC cost; it is refined on all)."""
 
 
 @dataclass
@@ -76,10 +78,12 @@ class PipelineConfig:
     device: str = "cpu"
     max_gap_ns: int = 1_000_000_000
     """Pairs further apart than this are not matched: pairing restarts at the newer frame."""
-    motion: str = "network"
-    """``network`` (the pose network), ``refined`` (network + robust epipolar Gauss-Newton on the same
-    flow, see ``refinement.refine_motion``) or ``essential`` (classical RANSAC baseline on the same flow)."""
-    refine_iterations: int = 5
+    motion: str = "refined"
+    """Default ``refined`` (measured: it lowers the per-frame translation-direction error of the bundled
+    model from ~20 to ~1.5 deg on held-out synthetic recordings, see the README). ``network`` (the pose network), ``refined`` (robust epipolar Gauss-Newton on the same flow, started
+    from the network's motion and from the essential-matrix solution, the better kept; see
+    ``refinement.refine_motion``) or ``essential`` (classical RANSAC baseline on the same flow)."""
+    refine_iterations: int = 8
     correspondence_stride: int = 2
     """Use every n-th quarter-resolution flow cell in each direction for the epipolar residual and refinement."""
 
@@ -194,7 +198,9 @@ class VOSession:
         T_prev_curr, raw_norm = motion_from_network_output(pose_np, self.pose_std)
         matches = correspondences_from_flow(flow_px, self._net_intrinsics, self.config.correspondence_stride)
         if self.config.motion == "refined":
-            T_prev_curr, _ = refine_motion(matches, T_prev_curr, self.config.refine_iterations)
+            T_essential = essential_matrix_motion(matches.every(ESSENTIAL_START_SUBSAMPLE), self._net_intrinsics)
+            starts = () if T_essential is None else (T_essential,)
+            T_prev_curr, _ = refine_motion(matches, T_prev_curr, self.config.refine_iterations, extra_starts=starts)
         elif self.config.motion == "essential":
             T_essential = essential_matrix_motion(matches, self._net_intrinsics)
             if T_essential is None:

@@ -5,8 +5,10 @@ image, sampled at cell centres) and the network image's pinhole intrinsics.
 
 - ``refine_motion``: a few iteratively re-weighted Gauss-Newton steps on the Sampson (first-order
   epipolar) distance of the dense correspondences, started from the network's motion. Rotation is
-  updated on SO(3), the translation direction on the unit sphere (5 degrees of freedom); the sign of
-  the translation is kept from the start value (epipolar geometry cannot observe it).
+  updated on SO(3), the translation direction on the unit sphere (5 degrees of freedom). Epipolar
+  geometry cannot observe the sign of the translation: it is kept from the start value unless the
+  reversed direction is clearly better by a cheirality vote of the inliers (points in front of both
+  cameras), which repairs pairs where the network's direction is off by more than 90 degrees.
 - ``essential_matrix_motion``: the classical baseline, ``cv2.findEssentialMat`` (RANSAC) on the same
   correspondences, then the pose from E chosen by a cheirality vote over the four decompositions.
   (``cv2.recoverPose`` is not used: its default ``distanceThresh`` drops points farther than 50
@@ -17,7 +19,7 @@ All motions are ``T_prev_curr`` in the optical frame with a unit-length translat
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from typing import Optional, Sequence, Tuple
 
 import cv2
 import numpy as np
@@ -28,8 +30,14 @@ from .preprocess import Intrinsics
 
 FloatArray = npt.NDArray[np.float64]
 
-CAUCHY_SCALE_PX = 1.0
+CAUCHY_SCALE_PX = 0.5
 """Scale of the Cauchy robust weight on the Sampson distance, in pixels."""
+CHEIRALITY_INLIER_PX = 2.0
+"""Correspondences within this Sampson distance vote on the sign of the translation."""
+CONVERGED_COST_FRACTION = 1e-4
+"""Gauss-Newton stops when an iteration lowers the robust cost by less than this fraction."""
+SIGN_FLIP_MARGIN = 1.5
+"""The translation is reversed only if the reversed one puts this many times more inliers in front of both cameras."""
 
 
 @dataclass(frozen=True)
@@ -39,6 +47,10 @@ class Correspondences:
     x1: FloatArray
     x2: FloatArray
     focal_px: float
+
+    def every(self, n: int) -> "Correspondences":
+        """Every ``n``-th correspondence (a cheaper sample, e.g. for RANSAC)."""
+        return Correspondences(self.x1[::n], self.x2[::n], self.focal_px)
 
 
 def camera_matrix(k: Intrinsics) -> FloatArray:
@@ -62,9 +74,8 @@ def correspondences_from_flow(flow_quarter_px: FloatArray, k: Intrinsics, stride
 
 
 def sampson_distances(c: Correspondences, T_prev_curr: FloatArray) -> FloatArray:
-    """Sampson distance (pixels) of every correspondence under the motion ``T_prev_curr``."""
-    T_curr_prev = se3_inverse(T_prev_curr)
-    e = hat(T_curr_prev[:3, 3]) @ T_curr_prev[:3, :3]
+    """Signed Sampson distance (pixels) of every correspondence under the motion ``T_prev_curr``."""
+    e = _essential(T_prev_curr)
     ex1 = c.x1 @ e.T
     etx2 = c.x2 @ e
     num = np.einsum("ij,ij->i", c.x2, ex1)
@@ -86,40 +97,105 @@ def _compose(rotation: FloatArray, t: FloatArray, delta: FloatArray, basis: Floa
     return make_transform(r_new, t_new / np.linalg.norm(t_new))
 
 
-def refine_motion(
-    c: Correspondences, T_init: FloatArray, iterations: int = 5, step: float = 1e-6
-) -> Tuple[FloatArray, float]:
-    """Robust Gauss-Newton refinement of ``T_init`` on the Sampson distance; returns (T, median distance px).
+def _robust_cost(residual: FloatArray) -> float:
+    return float(np.sum(np.log1p((residual / CAUCHY_SCALE_PX) ** 2)))
 
-    Falls back to the start value when the translation is degenerate (zero) or no step reduces the cost.
+
+def _essential(T_prev_curr: FloatArray) -> FloatArray:
+    """``E = [t]x R`` of ``T_curr_prev`` (so that ``x2^T E x1 = 0``)."""
+    T_curr_prev = se3_inverse(T_prev_curr)
+    return hat(T_curr_prev[:3, 3]) @ T_curr_prev[:3, :3]
+
+
+def _residual_and_gradient(c: Correspondences, e: FloatArray) -> "tuple[FloatArray, FloatArray]":
+    """Sampson distances (px, signed) and their derivative with respect to the 9 entries of ``E`` (N, 9)."""
+    ex1 = c.x1 @ e.T
+    etx2 = c.x2 @ e
+    num = np.einsum("ij,ij->i", c.x2, ex1)
+    s = np.maximum(ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2, 1e-18)
+    d = np.sqrt(s)
+    # d num / d E_jk = x2_j x1_k; d s / d E_jk = 2 (E x1)_j x1_k [j < 2] + 2 x2_j (E^T x2)_k [k < 2]
+    dnum = (c.x2[:, :, None] * c.x1[:, None, :]).reshape(-1, 9)
+    a = ex1.copy()
+    a[:, 2] = 0.0
+    b = etx2.copy()
+    b[:, 2] = 0.0
+    ds = 2.0 * ((a[:, :, None] * c.x1[:, None, :]) + (c.x2[:, :, None] * b[:, None, :])).reshape(-1, 9)
+    grad = dnum / d[:, None] - (num / (2.0 * s * d))[:, None] * ds
+    return num / d * c.focal_px, grad * c.focal_px
+
+
+def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int, step: float) -> "tuple[FloatArray, FloatArray]":
+    """IRLS Gauss-Newton from ``T_start`` (unit translation); returns (T, Sampson residuals px).
+
+    The Jacobian is the analytic derivative of the Sampson distance with respect to ``E`` times a
+    finite-difference derivative of ``E`` (3x3, cheap) with respect to the 5 motion parameters.
     """
-    t0 = T_init[:3, 3]
-    if np.linalg.norm(t0) < 1e-9 or len(c.x1) < 8:
-        return T_init.copy(), float(np.median(np.abs(sampson_distances(c, T_init)))) if len(c.x1) else float("nan")
-    current = make_transform(T_init[:3, :3], t0 / np.linalg.norm(t0))
-
-    def cost(res: FloatArray) -> float:
-        return float(np.sum(np.log1p((res / CAUCHY_SCALE_PX) ** 2)))
-
-    residual = sampson_distances(c, current)
+    current = T_start
+    residual, grad = _residual_and_gradient(c, _essential(current))
+    cost = _robust_cost(residual)
     for _ in range(iterations):
         rotation, t = current[:3, :3], current[:3, 3]
         basis = _tangent_basis(t)
-        jac = np.empty((len(residual), 5))
+        e0 = _essential(current).ravel()
+        de_dp = np.empty((9, 5))
         for j in range(5):
             d = np.zeros(5)
             d[j] = step
-            jac[:, j] = (sampson_distances(c, _compose(rotation, t, d, basis)) - residual) / step
+            de_dp[:, j] = (_essential(_compose(rotation, t, d, basis)).ravel() - e0) / step
+        jac = grad @ de_dp
         weights = 1.0 / (1.0 + (residual / CAUCHY_SCALE_PX) ** 2)
         jw = jac * weights[:, None]
         hessian = jac.T @ jw + 1e-9 * np.eye(5)
         delta = -np.linalg.solve(hessian, jw.T @ residual)
         candidate = _compose(rotation, t, delta, basis)
-        cand_res = sampson_distances(c, candidate)
-        if not np.all(np.isfinite(cand_res)) or cost(cand_res) >= cost(residual):
+        cand_res, cand_grad = _residual_and_gradient(c, _essential(candidate))
+        cand_cost = _robust_cost(cand_res)
+        if not np.all(np.isfinite(cand_res)) or cand_cost >= cost:
             break
-        current, residual = candidate, cand_res
-    return current, float(np.median(np.abs(residual)))
+        converged = cost - cand_cost < CONVERGED_COST_FRACTION * cost
+        current, residual, grad, cost = candidate, cand_res, cand_grad, cand_cost
+        if converged:
+            break
+    return current, residual
+
+
+def refine_motion(
+    c: Correspondences, T_init: FloatArray, iterations: int = 8, step: float = 1e-6, extra_starts: Sequence[FloatArray] = ()
+) -> Tuple[FloatArray, float]:
+    """Robust Gauss-Newton refinement on the Sampson distance; returns (T, median distance px).
+
+    Starts from ``T_init`` (the network's motion) and from each of ``extra_starts`` (e.g. the
+    essential-matrix solution, which escapes the rotation/translation ambiguity the network can fall
+    into) and keeps the result with the lowest robust cost. Returns ``T_init`` unchanged when its
+    translation is zero or there are fewer than 8 correspondences.
+    """
+    t0 = T_init[:3, 3]
+    if np.linalg.norm(t0) < 1e-9 or len(c.x1) < 8:
+        return T_init.copy(), float(np.median(np.abs(sampson_distances(c, T_init)))) if len(c.x1) else float("nan")
+    best: Optional[Tuple[FloatArray, FloatArray]] = None
+    for start in (T_init, *extra_starts):
+        t = start[:3, 3]
+        if np.linalg.norm(t) < 1e-9:
+            continue
+        T, residual = _gauss_newton(c, make_transform(start[:3, :3], t / np.linalg.norm(t)), iterations, step)
+        if best is None or _robust_cost(residual) < _robust_cost(best[1]):
+            best = (T, residual)
+    assert best is not None
+    return _vote_sign(c, best[0], best[1]), float(np.median(np.abs(best[1])))
+
+
+def _vote_sign(c: Correspondences, T: FloatArray, residual: FloatArray) -> FloatArray:
+    """``T`` or ``T`` with its translation reversed, whichever clearly wins the cheirality vote of the inliers."""
+    inliers = np.abs(residual) < CHEIRALITY_INLIER_PX
+    if np.count_nonzero(inliers) < 8:
+        return T
+    x1, x2 = c.x1[inliers], c.x2[inliers]
+    flipped = T.copy()
+    flipped[:3, 3] *= -1.0
+    keep = _cheirality_votes(x1, x2, se3_inverse(T))
+    other = _cheirality_votes(x1, x2, se3_inverse(flipped))
+    return flipped if other > SIGN_FLIP_MARGIN * keep else T
 
 
 def essential_matrix_motion(
@@ -132,7 +208,10 @@ def essential_matrix_motion(
     kmat = camera_matrix(k)
     p1 = (c.x1 @ kmat.T)[:, :2]
     p2 = (c.x2 @ kmat.T)[:, :2]
-    e, inliers = cv2.findEssentialMat(p1, p2, kmat, method=cv2.RANSAC, prob=0.999, threshold=threshold_px)
+    try:
+        e, inliers = cv2.findEssentialMat(p1, p2, kmat, method=cv2.RANSAC, prob=0.999, threshold=threshold_px)
+    except cv2.error:  # degenerate input, e.g. no motion at all: OpenCV's polynomial solver asserts
+        return None
     if e is None or e.shape != (3, 3):
         return None
     mask = inliers.ravel().astype(bool) if inliers is not None else np.ones(len(p1), bool)

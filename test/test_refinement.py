@@ -101,3 +101,43 @@ def test_correspondences_cell_centres(stride):
     # Quarter cell (0, 0) is centred on full-resolution pixel 1.5, (159, 111) on 637.5, 445.5.
     np.testing.assert_allclose(c.x1[0], [(1.5 - K.cx) / K.fx, (1.5 - K.cy) / K.fy, 1.0])
     assert len(c.x1) == len(range(0, 112, stride)) * len(range(0, 160, stride))
+
+
+def test_refinement_repairs_a_reversed_translation_by_cheirality():
+    c = correspondences_from_flow(exact_quarter_flow(TRUTH), K, stride=2)
+    start = make_transform(TRUTH[:3, :3], -TRUTH[:3, 3] + [0.05, 0.0, 0.0])
+    start[:3, 3] /= np.linalg.norm(start[:3, 3])
+    T, _ = refine_motion(c, start, iterations=10)
+    assert direction_error_deg(T[:3, 3], TRUTH[:3, 3]) < 0.5
+
+
+def test_refinement_keeps_the_better_of_several_starts():
+    c = correspondences_from_flow(exact_quarter_flow(TRUTH), K, stride=2)
+    far = motion([3.0, 4.0, -2.0], [1.0, 0.5, 0.2])  # a start the local search cannot repair in 1 step
+    T_single, cost_single = refine_motion(c, far, iterations=1)
+    T_multi, cost_multi = refine_motion(c, far, iterations=1, extra_starts=[TRUTH])
+    assert cost_multi < 1e-3 < cost_single
+    assert direction_error_deg(T_multi[:3, 3], TRUTH[:3, 3]) < 0.1
+
+
+def test_sampson_gradient_with_respect_to_e_matches_finite_differences():
+    from tartanvo_ros.refinement import _essential, _residual_and_gradient
+
+    rng = np.random.default_rng(5)
+    c = correspondences_from_flow(exact_quarter_flow(TRUTH) + rng.normal(0, 1.0, (2, 112, 160)), K, stride=8)
+    e = _essential(motion([0.5, 1.0, -0.3], [0.2, 0.1, 1.0]))
+    residual, grad = _residual_and_gradient(c, e)
+    np.testing.assert_allclose(residual, sampson_distances(c, motion([0.5, 1.0, -0.3], [0.2, 0.1, 1.0])), atol=1e-9)
+    h = 1e-7
+    for j in range(9):
+        de = np.zeros(9)
+        de[j] = h
+        plus, _ = _residual_and_gradient(c, e + de.reshape(3, 3))
+        np.testing.assert_allclose(grad[:, j], (plus - residual) / h, rtol=1e-3, atol=1e-3)
+
+
+def test_degenerate_flow_gives_no_essential_matrix_and_refinement_keeps_its_start():
+    c = correspondences_from_flow(np.zeros((2, 112, 160)), K, stride=2)
+    assert essential_matrix_motion(c, K) is None
+    T, _ = refine_motion(c, TRUTH)
+    assert np.all(np.isfinite(T))

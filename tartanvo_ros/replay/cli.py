@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from tartanvo_ros.errors import TartanVOError
+from tartanvo_ros.pipeline import MOTION_SOURCES, PipelineConfig
 from tartanvo_ros.evaluation.report import MIN_POSES, Result
 from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
 from tartanvo_ros.replay.errors import NoOverlapError, ReplayError
@@ -99,8 +100,9 @@ def replay_parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="images already rectified? auto: from the topic name (image_rect*)")
     p.add_argument("--checkpoint", type=Path, help="model file, official or ours (default: the bundled model)")
     p.add_argument("--matcher", choices=("network", "dis"), help="matching stage (default: the checkpoint's)")
-    p.add_argument("--motion", choices=("network", "refined", "essential"), default="network",
-                   help="pose source: the network (as the node), epipolar-refined, or the essential-matrix baseline")
+    p.add_argument("--motion", choices=MOTION_SOURCES, default=PipelineConfig.motion,
+                   help="pose source (default: the node's default, 'refined'): the network alone, network + epipolar "
+                        "refinement, or the essential-matrix baseline")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:N)")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     p.add_argument("--scale-m", type=float, default=1.0,
@@ -144,13 +146,13 @@ def _make_runner(args: argparse.Namespace) -> tuple[Runner, dict[str, Any], str]
     from tartanvo_ros.checkpoint import default_checkpoint_path
 
     checkpoint = args.checkpoint or default_checkpoint_path()
-    name = args.name or f"tartanvo-{Path(checkpoint).stem}" + ("" if args.motion == "network" else f"-{args.motion}")
+    name = args.name or f"tartanvo-{Path(checkpoint).stem}" + ("" if args.motion == PipelineConfig.motion else f"-{args.motion}")
     if args.live:
         from tartanvo_ros.replay.live import LiveConfig, run_live
 
-        if args.motion != "network" or args.scale_m != 1.0 or args.device != "cpu":
-            raise ReplayError("--live runs the node as configured by default: --motion network, --scale-m 1, --device cpu")
-        config = LiveConfig(Path(checkpoint).resolve(), args.matcher or "", args.threads, args.rate)
+        if args.scale_m != 1.0 or args.device != "cpu":
+            raise ReplayError("--live runs the node with unit steps on the CPU: --scale-m 1, --device cpu")
+        config = LiveConfig(Path(checkpoint).resolve(), args.matcher or "", args.motion, args.threads, args.rate)
         details = {"mode": f"live (tartanvo_node, {'lockstep' if args.rate <= 0 else f'rate x{args.rate:g}'})"}
 
         def live(frames: Any, max_frames: Optional[int], progress: Any) -> Any:

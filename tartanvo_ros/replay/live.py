@@ -46,10 +46,11 @@ DIAGNOSTICS_PERIOD_S = 0.05
 
 @dataclass(frozen=True)
 class LiveConfig:
-    """How the node is started and paced: checkpoint, matcher ('' = the file's), threads, rate, timeouts (s)."""
+    """How the node is started and paced: checkpoint, matcher ('' = the file's), motion source, threads, rate, timeouts (s)."""
 
     checkpoint: Path
     matcher: str = ""
+    motion: str = "refined"
     num_threads: int = 1
     rate: float = 0.0
     startup_timeout_s: float = 120.0
@@ -61,6 +62,7 @@ def node_command(config: LiveConfig) -> list[str]:
     strings = {
         "checkpoint": str(config.checkpoint),
         "matcher": config.matcher,
+        "motion": config.motion,
         "qos_reliability": "reliable",
         "rectified_input": "true",
     }

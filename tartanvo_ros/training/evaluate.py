@@ -30,7 +30,7 @@ from ..checkpoint import default_checkpoint_path, load_checkpoint
 from ..errors import InputError
 from ..evaluation.metrics import align_poses, ate_errors, path_length
 from ..geometry import rotation_angle, se3_inverse
-from ..pipeline import VOSession
+from ..pipeline import PipelineConfig, VOSession
 from ..preprocess import Intrinsics
 from ..synthetic.camera import CameraSpec, realsense_infra1
 from ..synthetic.sequence import Sequence as SynthSequence
@@ -78,12 +78,12 @@ def render_recording(name: str, frames: int) -> Recording:
     return Recording(name, images, stamps, Intrinsics(c.fx, c.fy, c.cx, c.cy, c.width, c.height), np.stack(poses))
 
 
-def network_row(model_path: Path) -> Row:
-    """The two-stage network of ``model_path`` through ``VOSession`` (unit-length translations)."""
+def session_row(model_path: Path, motion: str = "network") -> Row:
+    """The two-stage network of ``model_path`` through ``VOSession`` with motion source ``motion`` (unit translations)."""
     model = load_checkpoint(model_path)
 
     def run(images: Sequence[npt.NDArray[np.uint8]], stamps_ns: Sequence[int], k: Intrinsics) -> "list[Optional[FloatArray]]":
-        session = VOSession(model)
+        session = VOSession(model, PipelineConfig(motion=motion))
         out: list[Optional[FloatArray]] = []
         for i, (img, stamp) in enumerate(zip(images, stamps_ns)):
             try:
@@ -99,9 +99,17 @@ def network_row(model_path: Path) -> Row:
     return run
 
 
+SHIPPED_ROW = "network + refinement (shipped default)"
+"""The row that runs what the node and the harness run by default (``PipelineConfig().motion``)."""
+
+
 def rows(model_path: Path) -> "dict[str, Row]":
     """The systems compared in the results table."""
-    return {"network (DIS + VOFlowRes)": network_row(model_path)}
+    return {
+        "network (DIS + VOFlowRes)": session_row(model_path, "network"),
+        SHIPPED_ROW: session_row(model_path, "refined"),
+        "essential-matrix baseline (same DIS flow)": session_row(model_path, "essential"),
+    }
 
 
 def _chain(steps: "list[FloatArray]") -> FloatArray:
@@ -161,7 +169,7 @@ FLOORS = {
     "medium: median translation direction error < 10 deg": lambda r: r["euroc_medium"]["dir_err_deg_median"] < 10.0,
     "medium: ATE (oracle scale) <= 1 % of the path length": lambda r: r["euroc_medium"]["ate_oracle_pct_of_path"] <= 1.0,
 }
-"""Hard floors of the shipped default model (issue #8), evaluated on the network row."""
+"""Hard floors of the shipped default (issue #8), evaluated on the shipped default row and, for reference, on every row."""
 
 
 def markdown(results: "dict[str, dict[str, dict[str, float]]]", floors: "dict[str, bool]") -> str:
@@ -200,8 +208,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             metrics["ms_per_frame"] = 1e3 * (time.perf_counter() - t1) / len(rec.images)
             results[row_name][rec_name] = metrics
             sys.stderr.write(f"  {row_name}: {json.dumps({k: round(v, 4) for k, v in metrics.items()})}\n")
-    network = results["network (DIS + VOFlowRes)"]
-    floors = {name: bool(check(network)) for name, check in FLOORS.items()} if set(RECORDINGS) <= set(network) else {}
+    shipped = results[SHIPPED_ROW]
+    floors = {name: bool(check(shipped)) for name, check in FLOORS.items()} if set(RECORDINGS) <= set(shipped) else {}
     (args.out / "results.json").write_text(json.dumps({"model": str(args.model), "results": results, "floors": floors}, indent=1))
     text = markdown(results, floors)
     (args.out / "results.md").write_text(text)
