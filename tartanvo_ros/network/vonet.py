@@ -29,8 +29,13 @@ class VONet(nn.Module):
         return self.flowNet.encode(image)
 
     def pose_from_flow(self, flow: torch.Tensor, intrinsics_layer: torch.Tensor) -> torch.Tensor:
-        """Pose (B, 6) from normalised flow (B, 2, 112, 160) and intrinsics layer (B, 2, 112, 160)."""
-        return self.flowPoseNet(torch.cat((flow, intrinsics_layer.to(flow.dtype)), dim=1))
+        """Pose (B, 6) from normalised flow (B, 2, 112, 160) and intrinsics layer (B, 2, 112, 160).
+
+        The flow is moved to the intrinsics layer's device (a CPU matcher such as DIS in front of a pose
+        network on CUDA); with a network matcher both already live there and nothing is copied.
+        """
+        flow = flow.to(device=intrinsics_layer.device, dtype=intrinsics_layer.dtype)
+        return self.flowPoseNet(torch.cat((flow, intrinsics_layer), dim=1))
 
     def forward_features(self, feats1: Any, feats2: Any, intrinsics_layer: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
         """Both stages from cached per-frame features (streaming: each frame encoded once)."""
