@@ -84,7 +84,7 @@ class PipelineConfig:
     from the network's motion and from the essential-matrix solution, the better kept; see
     ``refinement.refine_motion``) or ``essential`` (classical RANSAC baseline on the same flow)."""
     refine_iterations: int = 8
-    correspondence_stride: int = 2
+    correspondence_stride: int = 4
     """Use every n-th quarter-resolution flow cell in each direction for the epipolar residual and refinement."""
 
     def __post_init__(self) -> None:
