@@ -21,7 +21,7 @@ pool:
   exact_count: 12000
   workers: 2
 train:
-  steps: 7000
+  steps: 12000
   batch_size: 32
   dis_fraction: 0.5
   noise_strength: 1.0
@@ -34,5 +34,5 @@ train:
   val_every: 250
   val_exact_count: 256
   resume_every_s: 180
-  max_minutes: 62
+  max_minutes: 66
   threads: 1

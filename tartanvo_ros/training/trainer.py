@@ -209,6 +209,11 @@ def _atomic_torch_save(obj: object, path: Path) -> None:
         raise
 
 
+def _trajectory_settings(config: dict) -> dict:
+    """A run's settings without its wall-time limit (which may change between resumptions)."""
+    return {**config, "train": {k: v for k, v in config["train"].items() if k != "max_minutes"}}
+
+
 class ProgressBar:
     """Step counter with running losses: redrawn in place on a terminal, one line every ``every`` steps otherwise."""
 
@@ -247,7 +252,7 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
     resume = out / "resume.pt"
     if resume.exists():
         state = torch.load(resume, map_location="cpu", weights_only=True)
-        if state["config"] != config.to_dict():
+        if _trajectory_settings(state["config"]) != _trajectory_settings(config.to_dict()):
             raise ValueError(f"{resume} was written by a run with other settings; use another out_dir or delete it")
         model.load_state_dict(state["model"])
         optim.load_state_dict(state["optim"])
