@@ -1,7 +1,7 @@
 """Direction of the node's odometry with the bundled trained model: forward -> +x, left yaw -> +yaw (base_link, REP-103).
 
 The synthetic input (a textured plane 3 m in front of the camera) is checked here too, model-free, so the
-skipped test has a verified stimulus: forward motion gives expanding flow, left yaw moves the image right.
+direction test has a verified stimulus: forward motion gives expanding flow, left yaw moves the image right.
 """
 from __future__ import annotations
 
@@ -54,9 +54,9 @@ def _yaw(msg: Any) -> float:
     return math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
 
 
-@pytest.mark.skipif(not default_checkpoint_path().exists(), reason=f"bundled model not built yet: {default_checkpoint_path()}")
 @pytest.mark.parametrize("kind", ["forward", "yaw"])
 def test_bundled_model_direction_in_base_link(kind):
+    assert default_checkpoint_path().exists(), f"the bundled model is missing: {default_checkpoint_path()}"
     g = Graph(76 if kind == "forward" else 77, {"checkpoint": "", "num_threads": 2})
     try:
         frames = sequence(kind)
