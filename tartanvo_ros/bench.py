@@ -9,8 +9,9 @@ its peak RSS is its own. Cases:
   pyramid cached), matmul-based correlation, the concatenation-free decoder with the 2-channel
   predictors as matrix products (``PWCDCNet.fast``), ``inference_mode``.
 - ``matching-only`` / ``pose-only``: the two stages of the published network alone (640x448).
-- ``default-pipeline``: the bundled default (DIS matcher + our pose network) through ``VOSession`` on
-  752x480 frames (EuRoC size), pre/post-processing included.
+- ``default-pipeline``: the bundled default (DIS matcher + our pose network + the default epipolar
+  refinement) through ``VOSession`` on 752x480 frames (EuRoC size), pre/post-processing included;
+  ``default-pipeline-network``: the same with ``motion="network"`` (no refinement).
 
 Timings do not depend on the weights' values, so the published architecture is timed with random
 weights (the official file cannot be downloaded here). The achieved fraction of the fp32 peak is given
@@ -35,7 +36,7 @@ import torch
 
 from .checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 from .network import VONet, correlation, correlation_reference
-from .pipeline import VOSession
+from .pipeline import PipelineConfig, VOSession
 from .preprocess import Intrinsics
 
 EUROC_K = Intrinsics(458.654, 457.296, 367.215, 248.375, 752, 480)
@@ -120,7 +121,7 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
                 gflop = _count_gflop(lambda: step(0))
             times = _time(step, repeats, warmup=1, device=device)
             result["gflop_per_pair"] = gflop
-        elif name == "default-pipeline":
+        elif name in ("default-pipeline", "default-pipeline-network"):
             path = default_checkpoint_path()
             if path.exists():
                 model = load_checkpoint(path, device=device_name)
@@ -128,7 +129,7 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             else:
                 model = build_model(ModelMetadata(matcher="dis", pose_width=0.5))
                 result["model"] = "architecture of the default (DIS + width-0.5 pose net), random weights: bundled file missing"
-            session = VOSession(model)
+            session = VOSession(model, PipelineConfig(motion="network") if name.endswith("-network") else None)
             frames_np = _frames(repeats + 3, 480, 752)
             session.process(frames_np[0], 0, EUROC_K)
             times = _time(lambda i: session.process(frames_np[i + 1], (i + 1) * 50_000_000, EUROC_K), repeats, 1, device)
