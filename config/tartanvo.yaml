@@ -1,4 +1,4 @@
-# tartanvo_node: every parameter with its default (see tartanvo_ros/node_README_section.md).
+# tartanvo_node: every parameter with its default (see README.md, "The ROS 2 node").
 # Use with: ros2 run tartanvo_ros tartanvo_node --ros-args --params-file config/tartanvo.yaml
 # Floating-point parameters must be written with a decimal point (0.0, not 0): ROS parameter types are strict.
 /**:

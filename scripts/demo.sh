@@ -13,4 +13,4 @@ OUT="${OUT:-out}"
 echo
 cat "$OUT/demo/summary.md"
 echo
-echo "results: $OUT/demo (plots: $OUT/demo/*.png, Foxglove-ready bag: $OUT/demo/*.mcap)"
+echo "results: $OUT/demo (plot: $OUT/demo/trajectory.png, Foxglove-ready bag: $OUT/demo/bag/bag.mcap)"

@@ -36,6 +36,6 @@ def test_launch_file_compiles(tmp_path):
 
 
 def test_readme_section_documents_every_parameter():
-    text = (REPO / "tartanvo_ros" / "node_README_section.md").read_text()
+    text = (REPO / "README.md").read_text()
     missing = [p.name for p in PARAMS if f"| `{p.name}` |" not in text]
     assert not missing, f"parameters missing from the README table: {missing}"

@@ -96,7 +96,7 @@ def evaluate(
     ``frames_total`` is the number of input frames of the run (default: the estimate's pose count); the
     estimate holds only the finite (tracked) poses. RPE and KITTI errors are computed on the Sim(3)-aligned
     estimate (a rigid alignment does not change them; the scale does). Raises ``ValueError`` if fewer than
-    ``MIN_POSES`` poses associate. Metric keys: see README_section.md.
+    ``MIN_POSES`` poses associate. Metric keys: see the README section on evaluation.
     """
     pairs = _interpolated(estimate, reference, max_gap_ns) if interpolate else associate(estimate, reference, max_diff_ns)
     if len(pairs) < MIN_POSES:

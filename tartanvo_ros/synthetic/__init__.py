@@ -1,7 +1,7 @@
 """Synthetic recordings with exact ground truth: box-scene ray casting, exact flow, trajectories, writers.
 
 Main entry points: ``build_scene``, ``Renderer``, ``exact_flow``, ``make_trajectory`` and the camera
-presets ``euroc_cam0`` / ``realsense_infra1`` / ``pinhole``. See ``README_section.md``.
+presets ``euroc_cam0`` / ``realsense_infra1`` / ``pinhole``. See the README section "Synthetic recordings".
 """
 from .camera import CameraSpec, euroc_cam0, pinhole, realsense_infra1
 from .flow import exact_flow
