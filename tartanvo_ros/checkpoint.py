@@ -172,13 +172,18 @@ def save_checkpoint(model: VONet, meta: ModelMetadata, path: PathLike, half: boo
     info["pose_std"] = list(meta.pose_std)
     info["training"] = {**info["training"], "saved_utc": datetime.datetime.now(datetime.timezone.utc).isoformat()}
     payload = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "state_dict": state, "metadata": info}
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    atomic_torch_save(payload, Path(path))
+
+
+def atomic_torch_save(obj: object, path: Path) -> None:
+    """``torch.save`` to a temporary file beside ``path``, then rename: a crash never leaves a half-written file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
-            torch.save(payload, fh)
-        os.replace(tmp, out)
+            torch.save(obj, fh)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +21,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from ..checkpoint import ModelMetadata, build_model, save_checkpoint
+from ..checkpoint import ModelMetadata, atomic_torch_save, build_model, save_checkpoint
 from ..network import FLOW_NORM, POSE_STD, VOFlowRes
 from ..preprocess import intrinsics_layer
 from .config import RunConfig
@@ -185,7 +183,7 @@ def trained_on(config: RunConfig) -> str:
 def save_best(model: VOFlowRes, config: RunConfig, path: Path, info: dict) -> None:
     """Best model: the two-stage DIS model in the project format (fp16), or a bare state dict without layer."""
     if not config.intrinsics_layer:
-        _atomic_torch_save({"pose_net": model.state_dict(), "info": info}, path)
+        atomic_torch_save({"pose_net": model.state_dict(), "info": info}, path)
         return
     meta = ModelMetadata(
         matcher="dis", pose_width=config.pose_width, pose_std=POSE_STD, flow_norm=FLOW_NORM,
@@ -195,18 +193,6 @@ def save_best(model: VOFlowRes, config: RunConfig, path: Path, info: dict) -> No
     full = build_model(meta)
     full.flowPoseNet.load_state_dict(model.state_dict())
     save_checkpoint(full, meta, path, half=True)
-
-
-def _atomic_torch_save(obj: object, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(obj, fh)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _trajectory_settings(config: dict) -> dict:
@@ -270,7 +256,7 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
         return elapsed_before + time.perf_counter() - t_start
 
     def save_resume() -> None:
-        _atomic_torch_save({"model": model.state_dict(), "optim": optim.state_dict(), "step": step,
+        atomic_torch_save({"model": model.state_dict(), "optim": optim.state_dict(), "step": step,
                             "torch_rng": torch.get_rng_state(), "best": best, "elapsed_s": elapsed(),
                             "config": config.to_dict()}, resume)
 
