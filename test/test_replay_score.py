@@ -21,7 +21,9 @@ from tartanvo_ros.replay.harness import GroundTruthOptions, load_ground_truth
 from tartanvo_ros.synthetic.euroc import EUROC_T_BS_CAM0
 
 OFFSET = [str(v) for v in offset_args(EUROC_T_BS_CAM0)]
-SYSTEMS = ("tartanvo", "essential", "ten_percent")
+SYSTEMS = ("drifted_gt", "essential", "tartanvo", "ten_percent")
+SCORED = SYSTEMS[:3]
+"""Systems with a full trajectory (bold is decided among them); ``ten_percent`` must fail."""
 
 
 def _metrics(folder: Path) -> dict:
@@ -104,8 +106,8 @@ def test_smaller_drift_is_bold(tmp_path):
 
 @pytest.fixture(scope="module")
 def comparison(recordings, random_checkpoint, tmp_path_factory):
-    """Two recordings x three systems: the pipeline (random weights), the essential-matrix baseline on the same
-    flow, and the ground truth of the first 10 % of the recording."""
+    """Two recordings x systems: the pipeline (random weights), the essential-matrix baseline on the same flow,
+    the ground truth perturbed by a known yaw drift, and the ground truth of the first 10 % of the recording."""
     base = tmp_path_factory.mktemp("comparison")
     recs = {"recA": recordings["mcap"], "recB": write_recording("mcap", base / "b", small_euroc_spec(seed=1))}
     out = base / "scores"
@@ -118,7 +120,10 @@ def comparison(recordings, random_checkpoint, tmp_path_factory):
         gt = read_tum(runs["tartanvo"] / "groundtruth_tum.txt")
         tenth = base / rec / "ten_percent.tum"
         write_tum(tenth, _vicon_first_tenth(bag, gt))
-        ests = [str(runs["tartanvo"] / "estimate_tum.txt"), str(runs["essential"] / "estimate_tum.txt"), str(tenth)]
+        drifted = base / rec / "drifted_gt.tum"
+        write_tum(drifted, _drifted(gt, 0.05, seed=3))
+        ests = [str(drifted), str(runs["essential"] / "estimate_tum.txt"), str(runs["tartanvo"] / "estimate_tum.txt"),
+                str(tenth)]
         assert len(gt) == 12
         assert main(["score", *ests, "--names", *SYSTEMS, "--gt", str(bag), "--gt-offset", *OFFSET, "--recording", rec,
                      "--out", str(out), "--min-poses", "5"]) == 0
@@ -148,9 +153,9 @@ def test_comparison_tables(comparison):
         for col, rec in enumerate(("recA", "recB")):
             cell = rows["ten_percent"][col]
             assert re.fullmatch(r"x \(too few poses: covers (9|10)% of the recording\)", cell), cell
-            values = {s: _metrics(comparison / rec / s)[key] for s in SYSTEMS[:2]}
+            values = {s: _metrics(comparison / rec / s)[key] for s in SCORED}
             best = min(values, key=lambda s: float(format_value(key, values[s])))
-            for system in SYSTEMS[:2]:
+            for system in SCORED:
                 printed = format_value(key, values[system])
                 bold = float(printed) == float(format_value(key, values[best]))
                 assert rows[system][col] == (f"**{printed}**" if bold else printed), (key, rec, system)
