@@ -269,3 +269,13 @@ def test_parameter_distortion_undistorts_raw_images():
     assert np.array_equal(plain.prepare(image)[0], image)
     with pytest.raises(ConfigError, match="5 plumb_bob"):
         config_from_values({"distortion": [0.1, 0.2]})
+
+
+def test_load_model_refuses_a_missing_bundled_model(monkeypatch, tmp_path):
+    """The process test of this case is skipped once the model ships; the rule itself is checked here."""
+    import tartanvo_ros.node as node_module
+    from tartanvo_ros.node_params import config_from_values
+
+    monkeypatch.setattr(node_module, "default_checkpoint_path", lambda: tmp_path / "tartanvo_ros_default.pt")
+    with pytest.raises(node_module.StartupError, match="bundled default model is missing"):
+        node_module.load_model(config_from_values({}))
