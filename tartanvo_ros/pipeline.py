@@ -200,13 +200,14 @@ class VOSession:
         if self.config.motion == "refined":
             T_essential = essential_matrix_motion(matches.every(ESSENTIAL_START_SUBSAMPLE), self._net_intrinsics)
             starts = () if T_essential is None else (T_essential,)
-            T_prev_curr, _ = refine_motion(matches, T_prev_curr, self.config.refine_iterations, extra_starts=starts)
-        elif self.config.motion == "essential":
-            T_essential = essential_matrix_motion(matches, self._net_intrinsics)
-            if T_essential is None:
-                raise InputError("no essential matrix could be estimated from this pair's flow; frame skipped")
-            T_prev_curr = T_essential
-        residual = float(np.median(np.abs(sampson_distances(matches, T_prev_curr))))
+            T_prev_curr, residual = refine_motion(matches, T_prev_curr, self.config.refine_iterations, extra_starts=starts)
+        else:
+            if self.config.motion == "essential":
+                T_essential = essential_matrix_motion(matches, self._net_intrinsics)
+                if T_essential is None:
+                    raise InputError("no essential matrix could be estimated from this pair's flow; frame skipped")
+                T_prev_curr = T_essential
+            residual = float(np.median(np.abs(sampson_distances(matches, T_prev_curr))))
         self._prev = frame
         mags = np.hypot(flow_px[0], flow_px[1])
         return MotionEstimate(

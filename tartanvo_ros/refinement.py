@@ -75,12 +75,17 @@ def correspondences_from_flow(flow_quarter_px: FloatArray, k: Intrinsics, stride
 
 def sampson_distances(c: Correspondences, T_prev_curr: FloatArray) -> FloatArray:
     """Signed Sampson distance (pixels) of every correspondence under the motion ``T_prev_curr``."""
-    e = _essential(T_prev_curr)
+    _, _, num, s = _sampson_terms(c, _essential(T_prev_curr))
+    return np.asarray(num / np.sqrt(s) * c.focal_px, dtype=np.float64)
+
+
+def _sampson_terms(c: Correspondences, e: FloatArray) -> "tuple[FloatArray, FloatArray, FloatArray, FloatArray]":
+    """``E x1``, ``E^T x2``, the epipolar numerator ``x2^T E x1`` and the Sampson denominator (squared, >= 1e-18)."""
     ex1 = c.x1 @ e.T
     etx2 = c.x2 @ e
     num = np.einsum("ij,ij->i", c.x2, ex1)
-    den = ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2
-    return np.asarray(num / np.sqrt(np.maximum(den, 1e-18)) * c.focal_px, dtype=np.float64)
+    s = np.maximum(ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2, 1e-18)
+    return ex1, etx2, num, s
 
 
 def _tangent_basis(t: FloatArray) -> FloatArray:
@@ -109,10 +114,7 @@ def _essential(T_prev_curr: FloatArray) -> FloatArray:
 
 def _residual_and_gradient(c: Correspondences, e: FloatArray) -> "tuple[FloatArray, FloatArray]":
     """Sampson distances (px, signed) and their derivative with respect to the 9 entries of ``E`` (N, 9)."""
-    ex1 = c.x1 @ e.T
-    etx2 = c.x2 @ e
-    num = np.einsum("ij,ij->i", c.x2, ex1)
-    s = np.maximum(ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2, 1e-18)
+    ex1, etx2, num, s = _sampson_terms(c, e)
     d = np.sqrt(s)
     # d num / d E_jk = x2_j x1_k; d s / d E_jk = 2 (E x1)_j x1_k [j < 2] + 2 x2_j (E^T x2)_k [k < 2]
     dnum = (c.x2[:, :, None] * c.x1[:, None, :]).reshape(-1, 9)
