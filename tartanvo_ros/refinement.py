@@ -18,7 +18,9 @@ All motions are ``T_prev_curr`` in the optical frame with a unit-length translat
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Optional, Sequence, Tuple
 
 import cv2
@@ -52,6 +54,20 @@ class Correspondences:
         """Every ``n``-th correspondence (a cheaper sample, e.g. for RANSAC)."""
         return Correspondences(self.x1[::n], self.x2[::n], self.focal_px)
 
+    # Transposed copies (3, N): numpy's elementwise loops are fast along the long axis.
+    @cached_property
+    def x1_t(self) -> FloatArray:
+        return np.ascontiguousarray(self.x1.T)
+
+    @cached_property
+    def x2_t(self) -> FloatArray:
+        return np.ascontiguousarray(self.x2.T)
+
+    @cached_property
+    def outer_t(self) -> FloatArray:
+        """(9, N) columns ``vec(x2 x1^T)`` (row-major), so that ``x2^T M x1 = vec(M) @ outer_t`` for any 3x3 ``M``."""
+        return (self.x2_t[:, None, :] * self.x1_t[None, :, :]).reshape(9, -1)
+
 
 def camera_matrix(k: Intrinsics) -> FloatArray:
     """3x3 camera matrix ``K`` (OpenCV/ROS convention, as ``Intrinsics``)."""
@@ -80,20 +96,22 @@ def sampson_distances(c: Correspondences, T_prev_curr: FloatArray) -> FloatArray
 
 
 def _sampson_terms(c: Correspondences, e: FloatArray) -> "tuple[FloatArray, FloatArray, FloatArray, FloatArray]":
-    """``E x1``, ``E^T x2``, the epipolar numerator ``x2^T E x1`` and the Sampson denominator (squared, >= 1e-18)."""
-    ex1 = c.x1 @ e.T
-    etx2 = c.x2 @ e
-    num = np.einsum("ij,ij->i", c.x2, ex1)
-    s = np.maximum(ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2, 1e-18)
+    """``E x1``, ``E^T x2`` (both (3, N)), the epipolar numerator ``x2^T E x1`` and the Sampson denominator (squared, >= 1e-18)."""
+    ex1 = e @ c.x1_t
+    etx2 = e.T @ c.x2_t
+    num = np.einsum("ij,ij->j", c.x2_t, ex1)
+    s = np.maximum(ex1[0] ** 2 + ex1[1] ** 2 + etx2[0] ** 2 + etx2[1] ** 2, 1e-18)
     return ex1, etx2, num, s
 
 
 def _tangent_basis(t: FloatArray) -> FloatArray:
     """Two unit vectors orthogonal to unit ``t`` (3, 2)."""
-    helper = np.array([1.0, 0, 0]) if abs(t[0]) < 0.9 else np.array([0, 1.0, 0])
-    b1 = np.cross(t, helper)
-    b1 /= np.linalg.norm(b1)
-    return np.stack((b1, np.cross(t, b1)), 1)
+    x, y, z = (float(v) for v in t)
+    # b1 = t x helper with helper = e_x (or e_y when t is close to e_x); b2 = t x b1.
+    b1 = np.array([0.0, z, -y]) if abs(x) < 0.9 else np.array([-z, 0.0, x])
+    b1 /= math.sqrt(float(b1 @ b1))
+    b2 = np.array([y * b1[2] - z * b1[1], z * b1[0] - x * b1[2], x * b1[1] - y * b1[0]])
+    return np.stack((b1, b2), 1)
 
 
 def _compose(rotation: FloatArray, t: FloatArray, delta: FloatArray, basis: FloatArray) -> FloatArray:
@@ -107,63 +125,71 @@ def _robust_cost(residual: FloatArray) -> float:
 
 
 def _essential(T_prev_curr: FloatArray) -> FloatArray:
-    """``E = [t]x R`` of ``T_curr_prev`` (so that ``x2^T E x1 = 0``)."""
-    T_curr_prev = se3_inverse(T_prev_curr)
-    return hat(T_curr_prev[:3, 3]) @ T_curr_prev[:3, :3]
+    """``E = [t]x R`` of ``T_curr_prev`` (so that ``x2^T E x1 = 0``), i.e. ``-R^T [t]x`` of ``T_prev_curr = (R, t)``."""
+    return -T_prev_curr[:3, :3].T @ hat(T_prev_curr[:3, 3])
 
 
-def _residual_and_gradient(c: Correspondences, e: FloatArray) -> "tuple[FloatArray, FloatArray]":
-    """Sampson distances (px, signed) and their derivative with respect to the 9 entries of ``E`` (N, 9)."""
-    ex1, etx2, num, s = _sampson_terms(c, e)
-    d = np.sqrt(s)
-    # d num / d E_jk = x2_j x1_k; d s / d E_jk = 2 (E x1)_j x1_k [j < 2] + 2 x2_j (E^T x2)_k [k < 2]
-    dnum = (c.x2[:, :, None] * c.x1[:, None, :]).reshape(-1, 9)
-    a = ex1.copy()
-    a[:, 2] = 0.0
-    b = etx2.copy()
-    b[:, 2] = 0.0
-    ds = 2.0 * ((a[:, :, None] * c.x1[:, None, :]) + (c.x2[:, :, None] * b[:, None, :])).reshape(-1, 9)
-    grad = dnum / d[:, None] - (num / (2.0 * s * d))[:, None] * ds
-    return num / d * c.focal_px, grad * c.focal_px
+def _essential_jacobian(rotation: FloatArray, t: FloatArray, basis: FloatArray) -> FloatArray:
+    """d E / d (rotation increment, translation tangent increment) at ``T_prev_curr = (R, t)``, (5, 3, 3).
 
-
-def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int, step: float) -> "tuple[FloatArray, FloatArray]":
-    """IRLS Gauss-Newton from ``T_start`` (unit translation); returns (T, Sampson residuals px).
-
-    The Jacobian is the analytic derivative of the Sampson distance with respect to ``E`` times a
-    finite-difference derivative of ``E`` (3x3, cheap) with respect to the 5 motion parameters.
+    ``E = -R^T [t]x``; ``_compose`` perturbs ``R <- exp([dr]x) R`` and ``t <- normalise(t + B dt)``, so to first
+    order ``dE/dr_j = R^T [e_j]x [t]x = (R^T t) e_j^T - t_j R^T`` and ``dE/dt_j = -R^T [b_j]x`` (``b_j``
+    orthogonal to the unit ``t``).
     """
+    rt = rotation.T
+    d_e = np.empty((5, 3, 3))
+    d_e[:3] = -t[:, None, None] * rt[None]
+    u = rt @ t
+    for j in range(3):
+        d_e[j, :, j] += u
+    d_e[3] = -rt @ hat(basis[:, 0])
+    d_e[4] = -rt @ hat(basis[:, 1])
+    return d_e
+
+
+def _residual_and_jacobian(c: Correspondences, T: FloatArray, basis: FloatArray) -> "tuple[FloatArray, FloatArray]":
+    """Sampson distances (N,) (px, signed) at ``T`` and their analytic derivative (5, N) in ``_compose``'s parameters.
+
+    With ``D = dE/dp``: ``d num = x2^T D x1`` and ``d s = 2 sum_{j<2} ((E x1)_j (D x1)_j + (E^T x2)_j (D^T x2)_j)``.
+    """
+    ex1, etx2, num, s = _sampson_terms(c, _essential(T))
+    d_e = _essential_jacobian(T[:3, :3], T[:3, 3], basis)  # (p, j, k)
+    dnum = d_e.reshape(5, 9) @ c.outer_t  # (5, N)
+    dx1 = d_e[:, :2, :].transpose(1, 0, 2).reshape(10, 3) @ c.x1_t  # row 5 j + p: (D_p x1)_j, j < 2
+    dtx2 = d_e[:, :, :2].transpose(2, 0, 1).reshape(10, 3) @ c.x2_t  # row 5 k + p: (D_p^T x2)_k, k < 2
+    ds = 2.0 * (ex1[0] * dx1[:5] + ex1[1] * dx1[5:] + etx2[0] * dtx2[:5] + etx2[1] * dtx2[5:])
+    d = np.sqrt(s)
+    jac = dnum / d - (num / (2.0 * s * d)) * ds
+    return num / d * c.focal_px, jac * c.focal_px
+
+
+def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "tuple[FloatArray, FloatArray]":
+    """IRLS Gauss-Newton from ``T_start`` (unit translation) with the analytic Jacobian; returns (T, residuals px)."""
     current = T_start
-    residual, grad = _residual_and_gradient(c, _essential(current))
+    residual = sampson_distances(c, current)
     cost = _robust_cost(residual)
     for _ in range(iterations):
         rotation, t = current[:3, :3], current[:3, 3]
         basis = _tangent_basis(t)
-        e0 = _essential(current).ravel()
-        de_dp = np.empty((9, 5))
-        for j in range(5):
-            d = np.zeros(5)
-            d[j] = step
-            de_dp[:, j] = (_essential(_compose(rotation, t, d, basis)).ravel() - e0) / step
-        jac = grad @ de_dp
+        _, jac = _residual_and_jacobian(c, current, basis)
         weights = 1.0 / (1.0 + (residual / CAUCHY_SCALE_PX) ** 2)
-        jw = jac * weights[:, None]
-        hessian = jac.T @ jw + 1e-9 * np.eye(5)
-        delta = -np.linalg.solve(hessian, jw.T @ residual)
+        jw = jac * weights
+        hessian = jw @ jac.T + 1e-9 * np.eye(5)
+        delta = -np.linalg.solve(hessian, jw @ residual)
         candidate = _compose(rotation, t, delta, basis)
-        cand_res, cand_grad = _residual_and_gradient(c, _essential(candidate))
+        cand_res = sampson_distances(c, candidate)
         cand_cost = _robust_cost(cand_res)
         if not np.all(np.isfinite(cand_res)) or cand_cost >= cost:
             break
         converged = cost - cand_cost < CONVERGED_COST_FRACTION * cost
-        current, residual, grad, cost = candidate, cand_res, cand_grad, cand_cost
+        current, residual, cost = candidate, cand_res, cand_cost
         if converged:
             break
     return current, residual
 
 
 def refine_motion(
-    c: Correspondences, T_init: FloatArray, iterations: int = 8, step: float = 1e-6, extra_starts: Sequence[FloatArray] = ()
+    c: Correspondences, T_init: FloatArray, iterations: int = 8, extra_starts: Sequence[FloatArray] = ()
 ) -> Tuple[FloatArray, float]:
     """Robust Gauss-Newton refinement on the Sampson distance; returns (T, median distance px).
 
@@ -180,7 +206,7 @@ def refine_motion(
         t = start[:3, 3]
         if np.linalg.norm(t) < 1e-9:
             continue
-        T, residual = _gauss_newton(c, make_transform(start[:3, :3], t / np.linalg.norm(t)), iterations, step)
+        T, residual = _gauss_newton(c, make_transform(start[:3, :3], t / np.linalg.norm(t)), iterations)
         if best is None or _robust_cost(residual) < _robust_cost(best[1]):
             best = (T, residual)
     assert best is not None

@@ -120,20 +120,20 @@ def test_refinement_keeps_the_better_of_several_starts():
     assert direction_error_deg(T_multi[:3, 3], TRUTH[:3, 3]) < 0.1
 
 
-def test_sampson_gradient_with_respect_to_e_matches_finite_differences():
-    from tartanvo_ros.refinement import _essential, _residual_and_gradient
+def test_sampson_jacobian_matches_finite_differences_of_the_motion_update():
+    from tartanvo_ros.refinement import _compose, _residual_and_jacobian, _tangent_basis
 
     rng = np.random.default_rng(5)
     c = correspondences_from_flow(exact_quarter_flow(TRUTH) + rng.normal(0, 1.0, (2, 112, 160)), K, stride=8)
-    e = _essential(motion([0.5, 1.0, -0.3], [0.2, 0.1, 1.0]))
-    residual, grad = _residual_and_gradient(c, e)
-    np.testing.assert_allclose(residual, sampson_distances(c, motion([0.5, 1.0, -0.3], [0.2, 0.1, 1.0])), atol=1e-9)
+    T = motion([0.5, 1.0, -0.3], [0.2, 0.1, 1.0])
+    basis = _tangent_basis(T[:3, 3])
+    residual, jac = _residual_and_jacobian(c, T, basis)
+    np.testing.assert_allclose(residual, sampson_distances(c, T), atol=1e-9)
+    assert jac.shape == (5, len(residual))
     h = 1e-7
-    for j in range(9):
-        de = np.zeros(9)
-        de[j] = h
-        plus, _ = _residual_and_gradient(c, e + de.reshape(3, 3))
-        np.testing.assert_allclose(grad[:, j], (plus - residual) / h, rtol=1e-3, atol=1e-3)
+    for j in range(5):
+        plus = sampson_distances(c, _compose(T[:3, :3], T[:3, 3], h * np.eye(5)[j], basis))
+        np.testing.assert_allclose(jac[j], (plus - residual) / h, rtol=1e-3, atol=1e-3)
 
 
 def test_degenerate_flow_gives_no_essential_matrix_and_refinement_keeps_its_start():
