@@ -6,7 +6,7 @@ OpenCV's DIS optical flow (run at full resolution, then area-downscaled to 1/4).
 """
 from __future__ import annotations
 
-from typing import List
+from typing import Dict, List, Tuple
 
 import cv2
 import numpy as np
@@ -15,11 +15,26 @@ import torch.nn as nn
 
 from .pwcnet import FLOW_NORM
 
-DIS_PRESETS = {
-    "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
-    "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
-    "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
+DIS_PRESETS: Dict[str, Tuple[int, Dict[str, int]]] = {
+    "ultrafast": (cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, {}),
+    "fast": (cv2.DISOPTICAL_FLOW_PRESET_FAST, {}),
+    "medium": (cv2.DISOPTICAL_FLOW_PRESET_MEDIUM, {}),
+    # OpenCV's fast preset (8 px patches, stride 4, 16 gradient-descent and 5 variational-refinement iterations)
+    # run down to medium's finest scale (1/2 resolution): medium's held-out accuracy in ~2/3 of its time (README).
+    "balanced": (cv2.DISOPTICAL_FLOW_PRESET_FAST, {"FinestScale": 1}),
 }
+"""DIS presets by name: an OpenCV preset and the parameters set on top of it (``set<Name>(value)``)."""
+
+
+def create_dis(preset: str) -> "cv2.DISOpticalFlow":
+    """A configured ``cv2.DISOpticalFlow`` for one of ``DIS_PRESETS``."""
+    if preset not in DIS_PRESETS:
+        raise ValueError(f"unknown DIS preset {preset!r}; choose one of {sorted(DIS_PRESETS)}")
+    base, overrides = DIS_PRESETS[preset]
+    dis = cv2.DISOpticalFlow_create(base)
+    for name, value in overrides.items():
+        getattr(dis, f"set{name}")(value)
+    return dis
 
 
 def bgr_tensor_to_gray_u8(image: torch.Tensor) -> List[np.ndarray]:
@@ -37,10 +52,8 @@ class DISMatcher(nn.Module):
 
     def __init__(self, preset: str = "medium") -> None:
         super().__init__()
-        if preset not in DIS_PRESETS:
-            raise ValueError(f"unknown DIS preset {preset!r}; choose one of {sorted(DIS_PRESETS)}")
+        self._dis = create_dis(preset)
         self.preset = preset
-        self._dis = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
 
     def encode(self, image: torch.Tensor) -> List[np.ndarray]:
         return bgr_tensor_to_gray_u8(image)

@@ -30,6 +30,7 @@ from ..checkpoint import default_checkpoint_path, load_checkpoint
 from ..errors import InputError
 from ..evaluation.metrics import align_poses, ate_errors, path_length
 from ..geometry import rotation_angle, se3_inverse
+from ..network.matching import DIS_PRESETS, DISMatcher
 from ..pipeline import PipelineConfig, VOSession
 from ..preprocess import Intrinsics
 from ..synthetic.camera import CameraSpec, realsense_infra1
@@ -78,9 +79,16 @@ def render_recording(name: str, frames: int) -> Recording:
     return Recording(name, images, stamps, Intrinsics(c.fx, c.fy, c.cx, c.cy, c.width, c.height), np.stack(poses))
 
 
-def session_row(model_path: Path, motion: str = "network") -> Row:
-    """The two-stage network of ``model_path`` through ``VOSession`` with motion source ``motion`` (unit translations)."""
+def session_row(model_path: Path, motion: str = "network", dis_preset: Optional[str] = None) -> Row:
+    """The two-stage network of ``model_path`` through ``VOSession`` with motion source ``motion`` (unit translations).
+
+    ``dis_preset`` replaces the DIS preset of the file's metadata (DIS-matcher checkpoints only).
+    """
     model = load_checkpoint(model_path)
+    if dis_preset is not None:
+        if not isinstance(model.flowNet, DISMatcher):
+            raise ValueError(f"{model_path} has a network matcher; --dis-preset applies to DIS checkpoints only")
+        model.flowNet = DISMatcher(dis_preset)
 
     def run(images: Sequence[npt.NDArray[np.uint8]], stamps_ns: Sequence[int], k: Intrinsics) -> "list[Optional[FloatArray]]":
         session = VOSession(model, PipelineConfig(motion=motion))
@@ -103,12 +111,12 @@ SHIPPED_ROW = "network + refinement (shipped default)"
 """The row that runs what the node and the harness run by default (``PipelineConfig().motion``)."""
 
 
-def rows(model_path: Path) -> "dict[str, Row]":
+def rows(model_path: Path, dis_preset: Optional[str] = None) -> "dict[str, Row]":
     """The systems compared in the results table."""
     return {
-        "network (DIS + VOFlowRes)": session_row(model_path, "network"),
-        SHIPPED_ROW: session_row(model_path, "refined"),
-        "essential-matrix baseline (same DIS flow)": session_row(model_path, "essential"),
+        "network (DIS + VOFlowRes)": session_row(model_path, "network", dis_preset),
+        SHIPPED_ROW: session_row(model_path, "refined", dis_preset),
+        "essential-matrix baseline (same DIS flow)": session_row(model_path, "essential", dis_preset),
     }
 
 
@@ -193,9 +201,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("--model", type=Path, default=default_checkpoint_path(), help="checkpoint (default: the bundled model)")
     parser.add_argument("--frames", type=int, help="frames per recording (default: 600 EuRoC-like, 360 RealSense-like)")
     parser.add_argument("--recordings", nargs="*", choices=sorted(RECORDINGS), help="subset of recordings")
+    parser.add_argument("--dis-preset", choices=sorted(DIS_PRESETS), help="DIS preset instead of the file's (DIS checkpoints)")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    systems = rows(args.model)
+    systems = rows(args.model, args.dis_preset)
     results: dict[str, dict[str, dict[str, float]]] = {name: {} for name in systems}
     for rec_name in args.recordings or RECORDINGS:
         t0 = time.perf_counter()
@@ -210,7 +219,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             sys.stderr.write(f"  {row_name}: {json.dumps({k: round(v, 4) for k, v in metrics.items()})}\n")
     shipped = results[SHIPPED_ROW]
     floors = {name: bool(check(shipped)) for name, check in FLOORS.items()} if set(RECORDINGS) <= set(shipped) else {}
-    (args.out / "results.json").write_text(json.dumps({"model": str(args.model), "results": results, "floors": floors}, indent=1))
+    (args.out / "results.json").write_text(json.dumps(
+        {"model": str(args.model), "dis_preset": args.dis_preset, "results": results, "floors": floors}, indent=1))
     text = markdown(results, floors)
     (args.out / "results.md").write_text(text)
     sys.stdout.write(text)

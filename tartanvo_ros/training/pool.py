@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from ..network.matching import DIS_PRESETS
+from ..network.matching import create_dis
 from ..preprocess import Intrinsics, NET_HEIGHT, NET_WIDTH
 from .data import PROFILES, DataConfig, PairSample, SceneBank, dis_sample, exact_sample
 
@@ -62,7 +62,7 @@ _WORKER: dict = {}
 def _init_worker(config: DataConfig) -> None:
     cv2.setNumThreads(1)
     _WORKER["bank"] = SceneBank(config)
-    _WORKER["dis"] = cv2.DISOpticalFlow_create(DIS_PRESETS[config.dis_preset])
+    _WORKER["dis"] = create_dis(config.dis_preset)
 
 
 def _make_shard(args: "tuple[Path, int, int, int, bool]") -> int:
