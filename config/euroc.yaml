@@ -15,7 +15,7 @@
     qos_reliability: "best_effort"
     scale_source: "none"             # monocular: unit-length steps (up to scale); EuRoC has no wheel odometry
     max_gap_s: 0.5                   # 20 Hz stream: a 0.5 s hole restarts pairing
-    num_threads: 2
+    num_threads: 0                   # automatic: 1 torch thread with the bundled DIS model (OpenCV DIS uses the cores)
     odom_frame: "odom"
     base_frame: "base_link"
     # Default extrinsic: camera looks along base_link x. To report the EuRoC body (IMU) frame instead, use cam0's

@@ -10,7 +10,7 @@
     qos_depth: 2
     scale_source: "none"             # set 'odometry' + remap speed:=/wheel/odom on a wheeled robot
     max_gap_s: 0.3
-    num_threads: 4
+    num_threads: 0                   # automatic: 1 with the DIS matcher, all cores with the matching network
     device: "cpu"                    # "cuda" on a Jetson / GPU machine with CUDA-enabled torch
     odom_frame: "odom"
     base_frame: "base_link"

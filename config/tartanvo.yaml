@@ -9,10 +9,12 @@
     matcher: ""
     # Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar Gauss-Newton on the same flow) or 'essential' (classical RANSAC essential matrix on the same flow)
     motion: "refined"
+    # Arithmetic of the matching network: 'fp32' or 'bf16' (PWC-Net only; fast with AMX / AVX512-BF16 or CUDA; deviation from fp32 measured in the README)
+    precision: "fp32"
     # Torch device: 'cpu', 'cuda' or 'cuda:N' (cuda without CUDA is a startup error)
     device: "cpu"
-    # torch.set_num_threads for CPU inference
-    num_threads: 2
+    # torch.set_num_threads for CPU inference; 0 = automatic (1 with the DIS matcher, all cores with the matching network)
+    num_threads: 0
     # header.frame_id of the outputs (REP-105 odom frame)
     odom_frame: "odom"
     # child_frame_id of the odometry (REP-103 body frame)

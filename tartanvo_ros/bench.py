@@ -7,11 +7,19 @@ its peak RSS is its own. Cases:
   recomputed for every pair, straightforward per-displacement correlation.
 - ``official-optimised``: the same network streaming (each frame encoded once, the previous frame's
   pyramid cached), matmul-based correlation, the concatenation-free decoder with the 2-channel
-  predictors as matrix products (``PWCDCNet.fast``), ``inference_mode``.
+  predictors as matrix products (``PWCDCNet.fast``), ``inference_mode``, freed memory kept by the
+  allocator (``runtime.keep_freed_memory``, as in the node; the plain case runs with the default allocator).
+- ``official-optimised-bf16``: the optimised path with the matching network under bf16 autocast
+  (``precision="bf16"``), plus its deviation from fp32 on the first pair (same weights).
 - ``matching-only`` / ``pose-only``: the two stages of the published network alone (640x448).
 - ``default-pipeline``: the bundled default (DIS matcher + our pose network + the default epipolar
-  refinement) through ``VOSession`` on 752x480 frames (EuRoC size), pre/post-processing included;
-  ``default-pipeline-network``: the same with ``motion="network"`` (no refinement).
+  refinement) through ``VOSession.process`` on rendered EuRoC-like 752x480 frames, pre/post-processing
+  included; ``default-pipeline-network``: the same with ``motion="network"`` (no refinement);
+  ``default-pipeline-pipelined``: the same frames through ``pipelined`` (matching of frame t+1 overlapping the
+  motion of frame t, as the offline replay runs), ms per frame = wall time / frames (throughput).
+
+``--threads 0`` (default) uses the threads the node would: all cores for the published architecture,
+``recommended_torch_threads`` (1 torch thread) for the DIS-based default pipeline.
 
 Timings do not depend on the weights' values, so the published architecture is timed with random
 weights (the official file cannot be downloaded here). The achieved fraction of the fp32 peak is given
@@ -36,8 +44,10 @@ import torch
 
 from .checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 from .network import VONet, correlation, correlation_reference
-from .pipeline import PipelineConfig, VOSession
+from .network.pwcnet import FLOW_NORM
+from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads
 from .preprocess import Intrinsics
+from .runtime import keep_freed_memory
 
 EUROC_K = Intrinsics(458.654, 457.296, 367.215, 248.375, 752, 480)
 
@@ -49,6 +59,20 @@ def _frames(n: int, height: int, width: int, seed: int = 0) -> List[np.ndarray]:
 
     base = cv2.resize(rng.integers(0, 256, (height // 6, (width + 2 * n) // 6), dtype=np.uint8), (width + 2 * n, height))
     return [np.ascontiguousarray(np.repeat(base[:, 2 * i : 2 * i + width, None], 3, axis=2)) for i in range(n)]
+
+
+def _rendered_frames(n: int) -> "tuple[List[np.ndarray], Intrinsics]":
+    """``n`` rendered EuRoC-like 752x480 BGR frames (synthetic room, MAV trajectory, 20 Hz) and their intrinsics."""
+    import cv2
+
+    from .synthetic.sequence import Sequence, SequenceSpec
+    from .training.evaluate import EUROC_PINHOLE
+
+    spec = SequenceSpec(n_frames=n, scene_kind="room", trajectory_kind="mav", level="medium", seed=7, rate_hz=20.0,
+                        camera=EUROC_PINHOLE)
+    frames = [cv2.cvtColor(f.image, cv2.COLOR_GRAY2BGR) for f in Sequence(spec).frames()]
+    c = EUROC_PINHOLE
+    return frames, Intrinsics(c.fx, c.fy, c.cx, c.cy, c.width, c.height)
 
 
 def _tensor(img: np.ndarray, device: torch.device) -> torch.Tensor:
@@ -71,8 +95,17 @@ def _time(fn: Callable[[int], Any], repeats: int, warmup: int, device: torch.dev
 
 
 def _official_model(device: torch.device, plain: bool) -> VONet:
+    """The published architecture with He-normal weights and U(-0.05, 0.05) biases (the scheme of the reference's
+    golden vectors: activations and flows of realistic size, which the bf16 deviation depends on; timing does not)."""
     torch.manual_seed(0)
-    model = VONet().eval().to(device)
+    model = VONet().eval()
+    with torch.no_grad():
+        for name, p in model.named_parameters():
+            if name.endswith("bias"):
+                p.uniform_(-0.05, 0.05)
+            else:
+                p.normal_(0.0, float(np.sqrt(2.0 / np.prod(p.shape[1:]))))
+    model = model.to(device)
     model.flowNet.correlation_fn = correlation_reference if plain else correlation
     model.flowNet.fast = not plain
     return model
@@ -87,11 +120,38 @@ def _count_gflop(fn: Callable[[], Any]) -> float:
     return counter.get_total_flops() / 1e9
 
 
+def _bf16_deviation(model: VONet, frames: List[torch.Tensor], layer: torch.Tensor, bf16_step: Callable[[int], Any]) -> Dict[str, float]:
+    """Flow end-point error (px of the 640x448 input) and relative pose difference of bf16 against fp32, pair (0, 1)."""
+    flow32, pose32 = model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)
+    flow16, pose16 = bf16_step(0)
+    epe = ((flow16 - flow32) * FLOW_NORM).norm(dim=1).flatten()
+    return {
+        "flow_px_median": float((flow32 * FLOW_NORM).norm(dim=1).median()),
+        "epe_px_median": float(epe.median()),
+        "epe_px_p99": float(epe.quantile(0.99)),
+        "epe_px_max": float(epe.max()),
+        "pose_rel_max": float((pose16 - pose32).abs().max() / pose32.abs().max()),
+    }
+
+
+def _time_pipelined(session: VOSession, frames: List[np.ndarray], k: Intrinsics) -> List[float]:
+    """Per-frame intervals (ms) between consecutive results of ``pipelined`` after the first two frames."""
+    stamps: List[float] = []
+    for _ in pipelined(session, ((i, f, i * 50_000_000, k) for i, f in enumerate(frames))):
+        stamps.append(time.perf_counter())
+    return [(b - a) * 1e3 for a, b in zip(stamps[1:], stamps[2:])]
+
+
 def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[str, Any]:
-    """Time one case in this process; returns its statistics (ms per pair, FLOPs, peak RSS)."""
-    torch.set_num_threads(threads)
+    """Time one case in this process; returns its statistics (ms per pair, FLOPs, peak RSS).
+
+    ``threads`` 0: all cores for the published architecture, ``recommended_torch_threads`` for the default pipeline.
+    """
+    torch.set_num_threads(threads or os.cpu_count() or 1)
+    if name != "official-plain":  # our paths run with the allocator setting of the node and the replay CLI
+        keep_freed_memory()
     device = torch.device(device_name)
-    result: Dict[str, Any] = {"case": name, "device": device_name, "threads": threads}
+    result: Dict[str, Any] = {"case": name, "device": device_name, "threads": torch.get_num_threads()}
     with torch.inference_mode():
         if name.startswith("official") or name in ("matching-only", "pose-only"):
             frames = [_tensor(f, device) for f in _frames(repeats + 3, 448, 640)]
@@ -112,6 +172,26 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
                     return model.forward_features(prev, cur, layer)
 
                 gflop = _count_gflop(lambda: model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)) - _count_gflop(lambda: model.encode(frames[0]))
+            elif name == "official-optimised-bf16":
+                autocast = torch.autocast(device.type, dtype=torch.bfloat16)
+                bf_cache: Dict[int, Any] = {}
+
+                def encode_bf16(img: torch.Tensor) -> Any:
+                    with autocast:
+                        return model.encode(img)
+
+                def step(i: int) -> Any:
+                    prev = bf_cache.pop(i, None)
+                    if prev is None:
+                        prev = encode_bf16(frames[i])
+                    cur = encode_bf16(frames[i + 1])
+                    bf_cache[i + 1] = cur
+                    with autocast:
+                        flow = model.flowNet.decode(prev, cur).float()
+                    return flow, model.pose_from_flow(flow, layer)
+
+                gflop = _count_gflop(lambda: model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)) - _count_gflop(lambda: model.encode(frames[0]))
+                result["deviation_from_fp32"] = _bf16_deviation(model, frames, layer, step)
             elif name == "matching-only":
                 step = lambda i: model.flowNet(frames[i], frames[i + 1])  # noqa: E731
                 gflop = _count_gflop(lambda: step(0))
@@ -121,22 +201,27 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
                 gflop = _count_gflop(lambda: step(0))
             times = _time(step, repeats, warmup=1, device=device)
             result["gflop_per_pair"] = gflop
-        elif name in ("default-pipeline", "default-pipeline-network"):
+        elif name.startswith("default-pipeline"):
             path = default_checkpoint_path()
             if path.exists():
                 model = load_checkpoint(path, device=device_name)
                 result["model"] = str(path)
             else:
-                model = build_model(ModelMetadata(matcher="dis", pose_width=0.5))
-                result["model"] = "architecture of the default (DIS + width-0.5 pose net), random weights: bundled file missing"
+                model = build_model(ModelMetadata(matcher="dis", pose_width=0.25))
+                result["model"] = "architecture of the default (DIS + width-0.25 pose net), random weights: bundled file missing"
+            result["threads"] = threads or recommended_torch_threads(model)
+            torch.set_num_threads(result["threads"])
             session = VOSession(model, PipelineConfig(motion="network") if name.endswith("-network") else None)
-            frames_np = _frames(repeats + 3, 480, 752)
-            session.process(frames_np[0], 0, EUROC_K)
-            times = _time(lambda i: session.process(frames_np[i + 1], (i + 1) * 50_000_000, EUROC_K), repeats, 1, device)
+            frames_np, k = _rendered_frames(repeats + 2)
+            if name.endswith("-pipelined"):
+                times = _time_pipelined(session, frames_np, k)
+            else:
+                session.process(frames_np[0], 0, k)
+                times = _time(lambda i: session.process(frames_np[i + 1], (i + 1) * 50_000_000, k), repeats, 1, device)
         else:
             raise ValueError(f"unknown case {name!r}")
     result["ms"] = times
-    result["ms_median"] = statistics.median(times)
+    result["ms_median"] = statistics.mean(times) if name.endswith("-pipelined") else statistics.median(times)
     result["ms_p90"] = float(np.percentile(times, 90))
     result["fps"] = 1e3 / result["ms_median"]
     result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -200,28 +285,32 @@ def machine_description() -> str:
 def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops: float) -> str:
     """Markdown table of the cases; % columns against the theoretical and the measured-GEMM fp32 peak."""
     rows = [
-        "| case | device | ms/pair median | p90 | frames/s | GFLOP/pair | GFLOP/s | % theoretical peak | % GEMM peak | peak RSS MB |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| case | device | threads | ms/pair median | p90 | frames/s | GFLOP/pair | GFLOP/s | % theoretical peak | % GEMM peak | peak RSS MB |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         gflop = r.get("gflop_per_pair")
-        if gflop:
+        if gflop and r["case"].endswith("-bf16"):
+            flops = f"{gflop:.1f} | {gflop / (r['ms_median'] / 1e3):.0f} | n/a (bf16) | n/a (bf16)"
+        elif gflop:
             rate = gflop / (r["ms_median"] / 1e3)
             flops = f"{gflop:.1f} | {rate:.0f} | {100 * rate / peak_gflops:.0f} | {100 * rate / gemm_gflops:.0f}"
         else:
             flops = "- | - | - | -"
         rows.append(
-            f"| {r['case']} | {r['device']} | {r['ms_median']:.1f} | {r['ms_p90']:.1f} | {r['fps']:.1f} | {flops} | {r['peak_rss_mb']:.0f} |"
+            f"| {r['case']} | {r['device']} | {r['threads']} | {r['ms_median']:.1f} | {r['ms_p90']:.1f} | {r['fps']:.1f} | {flops} | {r['peak_rss_mb']:.0f} |"
         )
     return "\n".join(rows)
 
 
 def main(argv: "List[str] | None" = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--cases", nargs="+", default=["official-plain", "official-optimised", "matching-only", "pose-only", "default-pipeline"])
+    parser.add_argument("--cases", nargs="+", default=["official-plain", "official-optimised", "matching-only", "pose-only",
+                                                       "default-pipeline", "default-pipeline-pipelined"])
     parser.add_argument("--repeats", type=int, default=10, help="timed pairs per case (after one warm-up)")
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
-    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
+    parser.add_argument("--threads", type=int, default=0,
+                        help="torch intra-op threads (0: all cores for the published network, the node's choice for the default pipeline)")
     parser.add_argument("--peak-gflops", type=float, default=None, help="theoretical fp32 peak, GFLOP/s (default: from /proc/cpuinfo)")
     parser.add_argument("--node", action="store_true", help="also measure the node end to end over DDS")
     parser.add_argument("--json", help="also write all results to this JSON file")
@@ -230,15 +319,24 @@ def main(argv: "List[str] | None" = None) -> int:
         print("--device cuda requested but torch reports no CUDA device", file=sys.stderr)
         return 2
     results = [run_isolated(c, args.repeats, args.device, args.threads) for c in args.cases]
-    peak = args.peak_gflops or theoretical_peak_gflops(args.threads)
-    gemm = measured_gemm_gflops(args.threads)
+    peak_threads = args.threads or os.cpu_count() or 1
+    peak = args.peak_gflops or theoretical_peak_gflops(peak_threads)
+    gemm = measured_gemm_gflops(peak_threads)
     print(f"machine: {machine_description()}")
-    print(f"fp32 peak on {args.threads} threads: theoretical {peak:.0f} GFLOP/s, 2048^3 GEMM measured {gemm:.0f} GFLOP/s")
+    print(f"fp32 peak on {peak_threads} threads: theoretical {peak:.0f} GFLOP/s, 2048^3 GEMM measured {gemm:.0f} GFLOP/s")
     print(format_table(results, peak, gemm))
     by = {r["case"]: r for r in results}
     if "official-plain" in by and "official-optimised" in by:
         ratio = by["official-plain"]["ms_median"] / by["official-optimised"]["ms_median"]
         print(f"official architecture, streaming: plain/optimised = {ratio:.2f}x")
+    if "official-optimised-bf16" in by:
+        d = by["official-optimised-bf16"]["deviation_from_fp32"]
+        print(f"bf16 against fp32 (same random weights, bench pair 0-1): flow EPE median {d['epe_px_median']:.3f} px, "
+              f"p99 {d['epe_px_p99']:.3f} px, max {d['epe_px_max']:.3f} px (flow median {d['flow_px_median']:.2f} px); "
+              f"pose max relative difference {d['pose_rel_max']:.4f}")
+        if "official-plain" in by:
+            print(f"official architecture, bf16: plain fp32/bf16 = "
+                  f"{by['official-plain']['ms_median'] / by['official-optimised-bf16']['ms_median']:.2f}x")
     if "default-pipeline" in by:
         print(f"default pipeline model: {by['default-pipeline']['model']}")
     node_result = None

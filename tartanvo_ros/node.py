@@ -45,7 +45,8 @@ from .node_diagnostics import ERROR, OK, WARN, NodeStats, key_values
 from .node_params import PARAMS, ConfigError, NodeConfig, ParamSpec, config_from_values
 from .node_queue import LatestSlot
 from .node_scale import ScaleSource, ScaleUnavailable
-from .pipeline import MotionEstimate, PipelineConfig, VOSession, TrajectoryIntegrator
+from .runtime import keep_freed_memory
+from .pipeline import MatchedPair, MotionEstimate, PipelineConfig, TrajectoryIntegrator, VOSession, recommended_torch_threads
 
 try:  # optional: not part of the ROS 2 wheels; present on a full ROS install
     import tf2_ros
@@ -112,13 +113,16 @@ class TartanVONode(Node):
             self._config = config_from_values(self._param_values())
         except ConfigError as exc:
             raise StartupError(f"invalid parameters: {exc}") from exc
-        torch.set_num_threads(self._config.num_threads)
         model, self._checkpoint_path = load_model(self._config)
+        torch.set_num_threads(self._config.num_threads or recommended_torch_threads(model))
         self._model_info = self._describe_model(model)
         self._stats = NodeStats()
-        self._session = VOSession(
-            model, PipelineConfig(device=self._config.device, max_gap_ns=self._config.max_gap_ns, motion=self._config.motion)
-        )
+        try:
+            self._session = VOSession(model, PipelineConfig(
+                device=self._config.device, max_gap_ns=self._config.max_gap_ns, motion=self._config.motion,
+                precision=self._config.precision))
+        except InputError as exc:  # e.g. precision bf16 with the DIS matcher
+            raise StartupError(f"invalid parameters: {exc}") from exc
         self._integrator = TrajectoryIntegrator(T_base_cam=self._config.T_base_cam.copy())
         self._scale = self._make_scale_source(self._config)
         self._cov = self._cov_params(self._config)
@@ -331,8 +335,9 @@ class TartanVONode(Node):
     def _infer(self, frame: Any, stamp_ns: int, k: Any) -> Optional[MotionEstimate]:
         start = time.perf_counter()
         try:
-            estimate = self._session.process(frame, stamp_ns, k)
-        except InputError as exc:  # e.g. non-finite network output: session state kept
+            pair = self._session.match(frame, stamp_ns, k)
+            estimate = None if pair is None else self._estimate(pair, stamp_ns)
+        except InputError as exc:  # e.g. non-finite flow: session state kept
             raise FrameRejected("model_failure", str(exc)) from exc
         except Exception as exc:  # noqa: BLE001 - a network failure must not kill the node
             self._session.reset()
@@ -340,6 +345,14 @@ class TartanVONode(Node):
             raise FrameRejected("model_failure", f"inference failed ({type(exc).__name__}: {exc}); pairing restarts") from exc
         self._stats.processed(estimate.inference_ms if estimate else (time.perf_counter() - start) * 1e3)
         return estimate
+
+    def _estimate(self, pair: MatchedPair, stamp_ns: int) -> MotionEstimate:
+        """The motion stage; if it rejects the pair, the frame is still the session's previous frame (and ours)."""
+        try:
+            return self._session.estimate(pair)
+        except InputError:
+            self._last_stamp_ns = stamp_ns
+            raise
 
     def _publish_motion(self, est: MotionEstimate, step_m: float, dt_ns: int, stamp_ns: int) -> None:
         """Integrate one step; publish odom/pose/path/TF only if everything is finite (else roll back)."""
@@ -425,6 +438,7 @@ class TartanVONode(Node):
 
 def main(args: Optional[List[str]] = None) -> int:
     """Run the node until Ctrl-C / SIGTERM (exit 0); exit 1 if it cannot start (reason logged)."""
+    keep_freed_memory()
     rclpy.init(args=args)
     executor = SingleThreadedExecutor()
     node: Optional[TartanVONode] = None

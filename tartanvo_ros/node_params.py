@@ -48,8 +48,11 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("motion", "refined", "Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar "
               "Gauss-Newton on the same flow) or 'essential' (classical RANSAC essential matrix on the same flow)",
               choices=("network", "refined", "essential")),
+    ParamSpec("precision", "fp32", "Arithmetic of the matching network: 'fp32' or 'bf16' (PWC-Net only; fast with AMX / "
+              "AVX512-BF16 or CUDA; deviation from fp32 measured in the README)", choices=("fp32", "bf16")),
     ParamSpec("device", "cpu", "Torch device: 'cpu', 'cuda' or 'cuda:N' (cuda without CUDA is a startup error)"),
-    ParamSpec("num_threads", 2, "torch.set_num_threads for CPU inference", int_range=(1, 256)),
+    ParamSpec("num_threads", 0, "torch.set_num_threads for CPU inference; 0 = automatic (1 with the DIS matcher, "
+              "all cores with the matching network)", int_range=(0, 256)),
     ParamSpec("odom_frame", "odom", "header.frame_id of the outputs (REP-105 odom frame)"),
     ParamSpec("base_frame", "base_link", "child_frame_id of the odometry (REP-103 body frame)"),
     ParamSpec("camera_to_base", list(DEFAULT_CAMERA_TO_BASE),
@@ -111,6 +114,7 @@ class NodeConfig:
     checkpoint: str
     matcher: Optional[str]
     motion: str
+    precision: str
     device: str
     num_threads: int
     odom_frame: str
@@ -231,6 +235,7 @@ def config_from_values(values: Mapping[str, ParamValue]) -> NodeConfig:
         checkpoint=str(merged["checkpoint"]),
         matcher=str(merged["matcher"]) or None,
         motion=str(merged["motion"]),
+        precision=str(merged["precision"]),
         device=device,
         num_threads=int(merged["num_threads"]),  # type: ignore[arg-type]
         odom_frame=str(merged["odom_frame"]),

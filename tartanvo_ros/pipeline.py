@@ -9,11 +9,15 @@ previous camera's optical frame, with a unit-length translation (monocular: dire
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import os
+import queue
+import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, Iterable, Iterator, Optional, TypeVar, Union
 
 import cv2
 import numpy as np
@@ -66,7 +70,26 @@ class _Frame:
     texture_fraction: float
 
 
+@dataclass(frozen=True)
+class MatchedPair:
+    """The output of ``VOSession.match``: a frame's flow from the previous frame, input of ``VOSession.estimate``."""
+
+    stamp_ns: int
+    flow: torch.Tensor
+    """(1, 2, 112, 160) flow / ``flow_norm`` as the matcher returned it (on the matcher's device)."""
+    flow_px: FloatArray
+    """(2, 112, 160) the same flow in pixels of the 640x448 network image (finite)."""
+    texture_fraction: float
+    net_intrinsics: Intrinsics
+    """Pinhole intrinsics of the 640x448 network image."""
+    layer: torch.Tensor
+    """(1, 2, 112, 160) intrinsics layer on the session's device."""
+    match_ms: float
+    """Compute time of the matching stage."""
+
+
 MOTION_SOURCES = ("network", "refined", "essential")
+PRECISIONS = ("fp32", "bf16")
 ESSENTIAL_START_SUBSAMPLE = 3
 """The essential-matrix start of the refinement uses every 3rd correspondence (RANSAC cost; it is refined on all)."""
 
@@ -86,15 +109,32 @@ class PipelineConfig:
     refine_iterations: int = 8
     correspondence_stride: int = 4
     """Use every n-th quarter-resolution flow cell in each direction for the epipolar residual and refinement."""
+    precision: str = "fp32"
+    """Arithmetic of the matching network: ``fp32``, or ``bf16`` (``torch.autocast``; fast only where the CPU has
+    AMX / AVX512-BF16 or on a GPU; measured deviation from fp32 in the README). The pose network and the motion
+    stage stay fp32; a DIS matcher has no network, so ``bf16`` is refused with it."""
 
     def __post_init__(self) -> None:
         if self.motion not in MOTION_SOURCES:
             raise InputError(f"motion must be one of {MOTION_SOURCES}, got {self.motion!r}")
+        if self.precision not in PRECISIONS:
+            raise InputError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.max_gap_ns <= 0 or self.refine_iterations < 0 or self.correspondence_stride < 1:
             raise InputError(
                 f"invalid pipeline options: max_gap_ns={self.max_gap_ns} (> 0), refine_iterations="
                 f"{self.refine_iterations} (>= 0), correspondence_stride={self.correspondence_stride} (>= 1)"
             )
+
+
+def recommended_torch_threads(model: VONet, cpu_count: Optional[int] = None) -> int:
+    """CPU threads for torch with this model: 1 with the DIS matcher, all cores with the matching network.
+
+    With DIS the pose network is small and a second torch thread mostly spins while OpenCV's DIS threads need
+    the cores (measured on 2 cores: 25-29 ms per frame with 1 thread against 30-31 ms with 2, README "Speed").
+    """
+    if isinstance(model.flowNet, DISMatcher):
+        return 1
+    return max(1, cpu_count if cpu_count is not None else (os.cpu_count() or 1))
 
 
 def motion_from_network_output(pose_normalised: npt.ArrayLike, pose_std: "tuple[float, ...]") -> "tuple[FloatArray, float]":
@@ -123,7 +163,9 @@ class VOSession:
     """Frame-to-frame visual odometry over a stream of images of one camera.
 
     ``process`` returns the motion from the previous accepted frame, or ``None`` for the first frame
-    (or after a restart). It raises ``InputError`` for an unusable frame and leaves the state as it was.
+    (or after a restart). It raises ``InputError`` for an unusable frame: if the frame could not be matched
+    (bad image, stamp, size, non-finite flow) the state is left as it was; if only the motion stage failed
+    (non-finite pose), the frame still becomes the previous frame, as in ``pipelined``.
     """
 
     def __init__(self, model: VONet, config: Optional[PipelineConfig] = None) -> None:
@@ -134,6 +176,8 @@ class VOSession:
         self.pose_std: "tuple[float, ...]" = tuple(meta.pose_std) if meta is not None else (0.13,) * 3 + (0.013,) * 3
         self.flow_norm: float = float(meta.flow_norm) if meta is not None else 20.0
         self._is_dis = isinstance(model.flowNet, DISMatcher)
+        if self._is_dis and self.config.precision != "fp32":
+            raise InputError(f"precision {self.config.precision!r} applies to the matching network; the DIS matcher has none")
         self._prev: Optional[_Frame] = None
         self._transform: Optional[ImageTransform] = None
         self._transform_key: Optional["tuple[int, int]"] = None
@@ -163,14 +207,33 @@ class VOSession:
             self._layer = torch.from_numpy(layer)[None].to(self.device)
             self._layer_key = k
 
+    def _matcher_arithmetic(self) -> "contextlib.AbstractContextManager[Any]":
+        """bf16 autocast around the matching network when ``precision == "bf16"``."""
+        if self.config.precision == "bf16":
+            return torch.autocast(self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
     def _encode(self, net_bgr: npt.NDArray[np.uint8], gray: npt.NDArray[np.uint8]) -> Any:
         if self._is_dis:
             return DISMatcher.encode_gray(gray)
         tensor = torch.from_numpy(to_network_tensor_layout(net_bgr))[None].to(self.device)
-        return self.model.encode(tensor)
+        with self._matcher_arithmetic():
+            return self.model.encode(tensor)
 
     def process(self, bgr: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[MotionEstimate]:
-        """Feed one (H, W, 3) uint8 BGR frame (already rectified) taken at ``stamp_ns`` with intrinsics ``k``."""
+        """Feed one (H, W, 3) uint8 BGR frame (already rectified) taken at ``stamp_ns`` with intrinsics ``k``.
+
+        The same as ``estimate(match(...))``; ``pipelined`` runs the two stages of consecutive frames at once.
+        """
+        pair = self.match(bgr, stamp_ns, k)
+        return None if pair is None else self.estimate(pair)
+
+    def match(self, bgr: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[MatchedPair]:
+        """Stage 1: prepare the frame and compute its flow from the previous frame (``None`` for a first frame).
+
+        Raises ``InputError`` for an unusable frame and then leaves the state as it was; otherwise the frame
+        becomes the previous frame of the next call.
+        """
         if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
             raise InputError(f"expected an (H, W, 3) uint8 BGR image, got {bgr.dtype} {bgr.shape}")
         if self._prev is not None and stamp_ns <= self._prev.stamp_ns:
@@ -190,34 +253,115 @@ class VOSession:
                     LOG.info("gap of %.3f s exceeds max_gap: pairing restarts", (stamp_ns - prev.stamp_ns) * 1e-9)
                 self._prev = frame
                 return None
-            flow, pose = self.model.forward_features(prev.features, frame.features, self._layer)
-            pose_np = pose[0].double().cpu().numpy()
+            with self._matcher_arithmetic():
+                flow = self.model.flowNet.decode(prev.features, frame.features).float()
             flow_px = flow[0].double().cpu().numpy() * self.flow_norm
-        if not (np.all(np.isfinite(pose_np)) and np.all(np.isfinite(flow_px))):
-            raise InputError("the network produced a non-finite motion or flow for this pair; frame skipped")
+        if not np.all(np.isfinite(flow_px)):
+            raise InputError("the matcher produced a non-finite flow for this pair; frame skipped")
+        self._prev = frame
+        return MatchedPair(stamp_ns, flow, flow_px, frame.texture_fraction, self._net_intrinsics, self._layer,
+                           (time.perf_counter() - start) * 1e3)
+
+    def estimate(self, pair: MatchedPair) -> MotionEstimate:
+        """Stage 2: the motion of a matched pair (pose network, then the configured motion source).
+
+        Uses no per-stream state, so it may run while ``match`` handles the next frame (``pipelined``).
+        Raises ``InputError`` when the pose network gives a non-finite motion.
+        """
+        start = time.perf_counter()
+        with torch.inference_mode():
+            pose = self.model.pose_from_flow(pair.flow, pair.layer)
+            pose_np = pose[0].double().cpu().numpy()
+        if not np.all(np.isfinite(pose_np)):
+            raise InputError("the pose network produced a non-finite motion for this pair; frame skipped")
         T_prev_curr, raw_norm = motion_from_network_output(pose_np, self.pose_std)
-        matches = correspondences_from_flow(flow_px, self._net_intrinsics, self.config.correspondence_stride)
+        matches = correspondences_from_flow(pair.flow_px, pair.net_intrinsics, self.config.correspondence_stride)
         if self.config.motion == "refined":
-            T_essential = essential_matrix_motion(matches.every(ESSENTIAL_START_SUBSAMPLE), self._net_intrinsics)
+            T_essential = essential_matrix_motion(matches.every(ESSENTIAL_START_SUBSAMPLE), pair.net_intrinsics)
             starts = () if T_essential is None else (T_essential,)
             T_prev_curr, residual = refine_motion(matches, T_prev_curr, self.config.refine_iterations, extra_starts=starts)
         else:
             if self.config.motion == "essential":
-                T_essential = essential_matrix_motion(matches, self._net_intrinsics)
+                T_essential = essential_matrix_motion(matches, pair.net_intrinsics)
                 if T_essential is None:
                     raise InputError("no essential matrix could be estimated from this pair's flow; frame skipped")
                 T_prev_curr = T_essential
             residual = float(np.median(np.abs(sampson_distances(matches, T_prev_curr))))
-        self._prev = frame
-        mags = np.hypot(flow_px[0], flow_px[1])
+        mags = np.hypot(pair.flow_px[0], pair.flow_px[1])
         return MotionEstimate(
             T_prev_curr=T_prev_curr,
             translation_norm_raw=raw_norm,
             flow_median_px=float(np.median(mags)),
-            texture_fraction=frame.texture_fraction,
+            texture_fraction=pair.texture_fraction,
             epipolar_residual_px=residual,
-            inference_ms=(time.perf_counter() - start) * 1e3,
+            inference_ms=pair.match_ms + (time.perf_counter() - start) * 1e3,
         )
+
+
+_Tag = TypeVar("_Tag")
+StageResult = Union[MotionEstimate, None, InputError]
+"""What ``pipelined`` yields per frame: the motion, ``None`` (first frame or restart) or the frame's ``InputError``."""
+
+
+class _Done:
+    """Marks the end of the matching thread's stream."""
+
+
+def pipelined(
+    session: VOSession, frames: Iterable["tuple[_Tag, npt.NDArray[np.uint8], int, Intrinsics]"]
+) -> Iterator["tuple[_Tag, StageResult]"]:
+    """``session.process`` over ``(tag, bgr, stamp_ns, k)`` items, with ``match`` of frame t+1 overlapping ``estimate`` of t.
+
+    Results come in input order and equal those of calling ``process`` frame by frame. The matching stage runs in a
+    background thread one frame ahead (OpenCV and torch release the GIL, so on two cores the stages run at once);
+    an exception other than ``InputError`` from either stage is re-raised here. Abandoning the iterator stops the thread.
+    """
+    handoff: "queue.Queue[Union[tuple[_Tag, Union[MatchedPair, None, InputError]], BaseException, _Done]]" = queue.Queue(1)
+    stop = threading.Event()
+
+    def put(item: "Union[tuple[_Tag, Union[MatchedPair, None, InputError]], BaseException, _Done]") -> bool:
+        while not stop.is_set():
+            try:
+                handoff.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def matcher() -> None:
+        try:
+            for tag, bgr, stamp_ns, k in frames:
+                try:
+                    matched: Union[MatchedPair, None, InputError] = session.match(bgr, stamp_ns, k)
+                except InputError as exc:
+                    matched = exc
+                if not put((tag, matched)):
+                    return
+        except BaseException as exc:  # handed to the consumer, which re-raises it
+            put(exc)
+            return
+        put(_Done())
+
+    thread = threading.Thread(target=matcher, name="vo-match", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item = handoff.get()
+            if isinstance(item, _Done):
+                return
+            if isinstance(item, BaseException):
+                raise item
+            tag, matched = item
+            if isinstance(matched, MatchedPair):
+                try:
+                    yield tag, session.estimate(matched)
+                except InputError as exc:
+                    yield tag, exc
+            else:
+                yield tag, matched
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
 
 
 @dataclass

@@ -167,3 +167,17 @@ def test_posenet_width_option_scales_channels():
     assert half(torch.zeros(2, 4, 112, 160)).shape == (2, 6)
     with pytest.raises(ValueError, match="width"):
         VOFlowRes(width=0.0)
+
+
+def test_bf16_matching_deviates_from_the_golden_flow_by_the_measured_amount(golden_model, golden_inputs):
+    """precision='bf16' (autocast around the matcher, as VOSession does): README records 0.20 px median EPE here."""
+    im1, im2, layer = golden_inputs
+    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+        flow = golden_model.flowNet.decode(golden_model.encode(im1), golden_model.encode(im2)).float()
+    assert flow.dtype == torch.float32
+    expected = torch.from_numpy(golden_outputs()["flow"])
+    epe_px = ((flow - expected) * 20.0).norm(dim=1)
+    assert 0.0 < float(epe_px.median()) < 0.5  # bf16 does change the result, by well under a pixel
+    with torch.inference_mode():
+        pose = golden_model.pose_from_flow(flow, layer).numpy()
+    assert rel_error(pose, golden_outputs()["pose"]) < 0.02

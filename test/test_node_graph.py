@@ -139,7 +139,7 @@ def test_parameter_changes_are_validated(make_graph):
 
 @pytest.mark.parametrize(
     "params, fragment",
-    [({"device": "tpu"}, "device"), ({"matcher": "pwc"}, "matcher"), ({"num_threads": 0}, "num_threads"),
+    [({"device": "tpu"}, "device"), ({"matcher": "pwc"}, "matcher"), ({"num_threads": -1}, "num_threads"),
      ({"camera_to_base": [1.0, 2.0]}, "camera_to_base"), ({"checkpoint": "/nonexistent/model.pt"}, "/nonexistent/model.pt")],
 )
 def test_invalid_startup_parameters_raise_a_startup_error(checkpoint, params, fragment):
@@ -284,20 +284,19 @@ def test_model_failure_and_non_finite_output_publish_nothing(make_graph, frames)
     g = make_graph()
     run_frames(g, frames[:2])
     model = g.node._session.model
-    original = model.forward_features
+    original = model.pose_from_flow
     calls = {"n": 0}
 
     def failing(*args):
         calls["n"] += 1
         if calls["n"] == 1:
             raise RuntimeError("simulated CUDA out of memory")
-        flow, pose = original(*args)
-        return flow, torch.full_like(pose, float("nan"))
+        return torch.full_like(original(*args), float("nan"))
 
-    model.forward_features = failing
+    model.pose_from_flow = failing
     run_frames(g, frames[2:5], start=2, received_before=2)
     assert g.counter("model_failure") == 2  # the exception, then the NaN pose (the frame after the restart pairs nothing)
-    model.forward_features = original
+    model.pose_from_flow = original
     run_frames(g, frames[5:6], start=5, received_before=5)
     odom = wait_odom(g, 2)
     assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 5 * DT_NS]
@@ -338,8 +337,7 @@ def test_optical_motion_maps_to_rep103_base_link(make_graph, frames, motion):
         T = make_transform(np.eye(3), [0.0, 0.0, 1.0])  # optical +z, unit length
     else:
         T = make_transform(matrix_from_rotvec([0.0, -0.1, 0.0]), [0.0, 0.0, 1.0])  # about optical -y = base +z
-    real = g.node._session.process
-    g.node._session.process = lambda bgr, stamp, k: None if real(bgr, stamp, k) is None else _stub_motion(T)
+    g.node._session.estimate = lambda pair: _stub_motion(T)  # the real matching stage, a known motion
     run_frames(g, frames[:3])
     odom = wait_odom(g, 2)
     last = odom[-1]
@@ -442,9 +440,8 @@ def test_tf_extrinsic_lookup_and_broadcast_when_tf2_ros_is_importable(make_graph
     monkeypatch.setattr(_FakeTf2, "sent", [])
     monkeypatch.setattr(_FakeTf2, "camera_frame", camera_frame)
     g = make_graph()
-    real = g.node._session.process
     forward = make_transform(np.eye(3), [0.0, 0.0, 1.0])
-    g.node._session.process = lambda bgr, stamp, k: None if real(bgr, stamp, k) is None else _stub_motion(forward)
+    g.node._session.estimate = lambda pair: _stub_motion(forward)
     run_frames(g, frames[:2])
     p = wait_odom(g, 1)[0].pose.pose.position
     if camera_frame == "camera_optical_frame":  # extrinsic from TF: the camera looks along base +y

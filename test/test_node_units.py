@@ -43,7 +43,7 @@ def test_defaults_are_valid_and_default_extrinsic_is_the_optical_relation():
         ({"matcher": "pwc"}, "matcher"),
         ({"qos_reliability": "fast"}, "qos_reliability"),
         ({"device": "gpu"}, "device"),
-        ({"num_threads": 0}, "num_threads"),
+        ({"num_threads": -1}, "num_threads"),
         ({"max_gap_s": float("nan")}, "max_gap_s"),
         ({"max_gap_s": -1.0}, "max_gap_s"),
         ({"fx": 300.0}, "fx and fy"),

@@ -93,3 +93,79 @@ def test_small_images_are_upscaled(random_model):
 def test_invalid_config():
     with pytest.raises(InputError, match="motion must be one of"):
         PipelineConfig(motion="magic")
+
+
+def _stream():
+    """Frames of a camera panning 2 px per frame, with a repeated stamp, a wrong size and a long gap among them."""
+    base = textured(2)
+    items = [(i, np.ascontiguousarray(np.roll(base, 2 * i, axis=1)), i * 50_000_000, K752) for i in range(6)]
+    items.insert(3, (99, base, 2 * 50_000_000, K752))  # repeated stamp: InputError, state kept
+    items.insert(5, (98, textured(shape=(240, 320)), 3 * 50_000_000 + 1, K752))  # wrong size: InputError
+    items.append((7, base, 5 * 50_000_000 + 2_000_000_000, K752))  # 2 s gap: restart (None)
+    items.append((8, np.ascontiguousarray(np.roll(base, 4, axis=1)), 5 * 50_000_000 + 2_050_000_000, K752))
+    return items
+
+
+def test_pipelined_stages_give_the_results_of_process_in_order(random_model):
+    from tartanvo_ros.pipeline import MotionEstimate, pipelined
+
+    sequential = []
+    session = VOSession(random_model)
+    for tag, img, stamp, k in _stream():
+        try:
+            sequential.append((tag, session.process(img, stamp, k)))
+        except InputError as exc:
+            sequential.append((tag, exc))
+    overlapped = list(pipelined(VOSession(random_model), _stream()))
+    assert [t for t, _ in overlapped] == [t for t, _ in sequential]
+    kinds = [type(r).__name__ for _, r in overlapped]
+    assert kinds == [type(r).__name__ for _, r in sequential]
+    assert kinds.count("InputError") == 2 and kinds.count("NoneType") == 2 and kinds.count("MotionEstimate") == 6
+    for (_, a), (_, b) in zip(sequential, overlapped):
+        if isinstance(a, MotionEstimate):
+            np.testing.assert_allclose(b.T_prev_curr, a.T_prev_curr, atol=1e-12)
+        elif isinstance(a, InputError):
+            assert str(a) == str(b)
+
+
+def test_pipelined_reraises_an_unexpected_error_of_the_matching_stage(random_model):
+    from tartanvo_ros.pipeline import pipelined
+
+    def frames():
+        yield 0, textured(), 0, K752
+        raise RuntimeError("camera unplugged")
+
+    results = pipelined(VOSession(random_model), frames())
+    assert next(results) == (0, None)
+    with pytest.raises(RuntimeError, match="camera unplugged"):
+        next(results)
+
+
+def test_recommended_threads_follow_the_matcher(random_model):
+    from tartanvo_ros.checkpoint import build_model
+    from tartanvo_ros.pipeline import recommended_torch_threads
+
+    assert recommended_torch_threads(random_model, cpu_count=8) == 1
+    assert recommended_torch_threads(build_model(ModelMetadata(matcher="network", pose_width=0.25)), cpu_count=8) == 8
+
+
+def test_precision_is_checked(random_model):
+    with pytest.raises(InputError, match="precision"):
+        PipelineConfig(precision="fp16")
+    with pytest.raises(InputError, match="DIS matcher"):
+        VOSession(random_model, PipelineConfig(precision="bf16"))
+
+
+def test_bf16_matching_network_gives_a_finite_motion_near_fp32():
+    from tartanvo_ros.checkpoint import build_model
+
+    torch.manual_seed(0)
+    model = build_model(ModelMetadata(matcher="network", pose_width=0.25))
+    img = textured(3)
+    results = {}
+    for precision in ("fp32", "bf16"):
+        session = VOSession(model, PipelineConfig(motion="network", precision=precision))
+        session.process(img, 0, K752)
+        results[precision] = session.process(np.ascontiguousarray(np.roll(img, 2, axis=1)), 50_000_000, K752)
+    assert np.all(np.isfinite(results["bf16"].T_prev_curr))
+    assert results["bf16"].flow_median_px == pytest.approx(results["fp32"].flow_median_px, rel=0.1, abs=0.05)

@@ -1,6 +1,6 @@
 """Offline replay speed (a benchmark, not a test): a 30 s EuRoC-like recording, 600 frames of 752x480.
 
-``python -m tartanvo_ros.replay.benchmark [--checkpoint FILE] [--frames 600] [--distinct 20] [--threads 2]``
+``python -m tartanvo_ros.replay.benchmark [--checkpoint FILE] [--frames 600] [--distinct 20] [--threads 0]``
 
 Renders ``distinct`` frames with the synthetic renderer and repeats them (new stamps, 20 Hz) into a EuRoC
 ASL folder of ``frames`` images (rendering 600 frames would take longer than replaying them), then times:
@@ -67,12 +67,12 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int) ->
     """Build the recording in a temp folder, time the stages, return the numbers."""
     import torch
 
-    from tartanvo_ros.pipeline import PipelineConfig, VOSession
+    from tartanvo_ros.pipeline import PipelineConfig, VOSession, recommended_torch_threads
     from tartanvo_ros.replay.harness import offline_runner, replay
     from tartanvo_ros.replay.offline import PipelineMotion, run_offline
     from tartanvo_ros.replay.recording import EuRoCRecording
+    from tartanvo_ros.runtime import keep_freed_memory
 
-    torch.set_num_threads(threads)
     with tempfile.TemporaryDirectory(prefix="replay_bench_") as tmp:
         folder = make_recording(Path(tmp) / "euroc", frames, distinct)
         with EuRoCRecording(folder) as recording:
@@ -80,6 +80,9 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int) ->
             run_offline(recording.frames(), _NoMotion())
             read_rectify_s = time.perf_counter() - start
         model, model_desc = _model(checkpoint)
+        threads = threads or recommended_torch_threads(model)
+        torch.set_num_threads(threads)
+        keep_freed_memory()  # as tartanvo-replay does
         runner = offline_runner(PipelineMotion(VOSession(model, PipelineConfig())))
         start = time.perf_counter()
         metrics = replay(folder, Path(tmp) / "out", runner)
@@ -104,7 +107,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--checkpoint", type=Path)
     p.add_argument("--frames", type=int, default=600)
     p.add_argument("--distinct", type=int, default=20)
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: automatic, as the node and the CLI)")
     args = p.parse_args(argv)
     print(json.dumps(run(args.checkpoint, args.frames, args.distinct, args.threads), indent=2))
     return 0

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from tartanvo_ros.errors import TartanVOError
-from tartanvo_ros.pipeline import MOTION_SOURCES, PipelineConfig
+from tartanvo_ros.pipeline import MOTION_SOURCES, PRECISIONS, PipelineConfig
 from tartanvo_ros.evaluation.report import MIN_POSES, Result
 from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
 from tartanvo_ros.replay.errors import NoOverlapError, ReplayError
@@ -104,7 +104,10 @@ def replay_parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="pose source (default: the node's default, 'refined'): the network alone, network + epipolar "
                         "refinement, or the essential-matrix baseline")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:N)")
-    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    p.add_argument("--precision", choices=PRECISIONS, default="fp32",
+                   help="matching-network arithmetic (bf16: PWC-Net only, see README 'Speed')")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch CPU threads (default 0: automatic, 1 with the DIS matcher, all cores with the network)")
     p.add_argument("--scale-m", type=float, default=1.0,
                    help="metres per frame step (default 1: unit steps, scale unknown; Sim(3)/oracle metrics apply)")
     p.add_argument("--live", action="store_true", help="run through a spawned tartanvo_node over ROS 2")
@@ -150,8 +153,8 @@ def _make_runner(args: argparse.Namespace) -> tuple[Runner, dict[str, Any], str]
     if args.live:
         from tartanvo_ros.replay.live import LiveConfig, run_live
 
-        if args.scale_m != 1.0 or args.device != "cpu":
-            raise ReplayError("--live runs the node with unit steps on the CPU: --scale-m 1, --device cpu")
+        if args.scale_m != 1.0 or args.device != "cpu" or args.precision != "fp32":
+            raise ReplayError("--live runs the node with unit steps on the CPU in fp32: --scale-m 1, --device cpu, --precision fp32")
         config = LiveConfig(Path(checkpoint).resolve(), args.matcher or "", args.motion, args.threads, args.rate)
         details = {"mode": f"live (tartanvo_node, {'lockstep' if args.rate <= 0 else f'rate x{args.rate:g}'})"}
 
@@ -188,12 +191,15 @@ def _offline_runner(args: argparse.Namespace, checkpoint: Path, details: dict[st
     import torch
 
     from tartanvo_ros.checkpoint import ModelMetadata, load_checkpoint
-    from tartanvo_ros.pipeline import PipelineConfig, VOSession
+    from tartanvo_ros.pipeline import PipelineConfig, VOSession, recommended_torch_threads
     from tartanvo_ros.replay.offline import PipelineMotion, run_offline
+    from tartanvo_ros.runtime import keep_freed_memory
 
-    torch.set_num_threads(args.threads)
     model = load_checkpoint(checkpoint, device=args.device, matcher=args.matcher)
-    config = PipelineConfig(device=args.device, motion=args.motion)
+    torch.set_num_threads(args.threads or recommended_torch_threads(model))
+    keep_freed_memory()
+    config = PipelineConfig(device=args.device, motion=args.motion, precision=args.precision)
+    VOSession(model, config)  # checks the options against the model (e.g. bf16 needs a matching network) before reading
     meta: ModelMetadata = getattr(model, "metadata")
     details["checkpoint"] = f"{checkpoint} (matcher {meta.matcher}, trained on {meta.trained_on})"
 

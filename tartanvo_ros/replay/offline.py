@@ -1,12 +1,13 @@
 """Offline replay: frames through the node's pipeline in-process, as fast as the CPU allows.
 
 The same steps as ``tartanvo_node``: rectify with the frame's :class:`msg_adapters.CameraModel` (unless the
-topic is already rectified), ``VOSession.process`` on the rectified image with the rectified intrinsics
-(``P``), then ``TrajectoryIntegrator.step`` with a per-step scale. Any :class:`MotionSource` can stand in for
+topic is already rectified), the session's ``match`` and ``estimate`` stages (overlapped by ``pipelined``) on
+the rectified image with the rectified intrinsics (``P``), then ``TrajectoryIntegrator.step`` with a per-step scale. Any :class:`MotionSource` can stand in for
 the pipeline (tests feed ground-truth motion to check the harness end to end).
 """
 from __future__ import annotations
 
+import itertools
 import queue
 import threading
 import time
@@ -20,7 +21,7 @@ import numpy.typing as npt
 from tartanvo_ros.errors import InputError
 from tartanvo_ros.evaluation.trajectory import Trajectory
 from tartanvo_ros.geometry import se3_inverse
-from tartanvo_ros.pipeline import TrajectoryIntegrator, VOSession
+from tartanvo_ros.pipeline import MotionEstimate, TrajectoryIntegrator, VOSession, pipelined
 from tartanvo_ros.preprocess import Intrinsics
 from tartanvo_ros.replay.errors import NoFramesError
 from tartanvo_ros.replay.recording import RawFrame
@@ -38,7 +39,11 @@ class MotionSource(Protocol):
 
 
 class PipelineMotion:
-    """The node's pipeline as a motion source (unit-length translation)."""
+    """The node's pipeline as a motion source (unit-length translation).
+
+    ``run_offline`` runs it with ``pipelined`` (matching of frame t+1 overlaps the motion of frame t; the same
+    results as ``process`` frame by frame).
+    """
 
     def __init__(self, session: VOSession) -> None:
         self.session = session
@@ -138,6 +143,19 @@ class RunResult:
         return Trajectory(self.stamps_ns[keep], poses)
 
 
+def _motions(source: MotionSource, inputs: Iterable[_Prepared]) -> Iterator[tuple[RawFrame, "Union[FloatArray, None, InputError]"]]:
+    """Each frame with its motion, ``None`` or its ``InputError``, in order (a ``PipelineMotion`` runs ``pipelined``)."""
+    if isinstance(source, PipelineMotion):
+        for frame, result in pipelined(source.session, ((frame, bgr, frame.stamp_ns, k) for frame, bgr, k in inputs)):
+            yield frame, result.T_prev_curr if isinstance(result, MotionEstimate) else result
+        return
+    for frame, bgr, k in inputs:
+        try:
+            yield frame, source.process(bgr, frame.stamp_ns, k)
+        except InputError as exc:
+            yield frame, exc
+
+
 def run_offline(
     frames: Iterable[RawFrame],
     source: MotionSource,
@@ -159,12 +177,9 @@ def run_offline(
     has_origin = False
     nan_pose = np.full((4, 4), np.nan)
     start = time.perf_counter()
-    for frame, bgr, k in prefetched(frames):
-        if max_frames is not None and len(stamps) >= max_frames:
-            break
-        try:
-            motion = source.process(bgr, frame.stamp_ns, k)
-        except InputError:
+    inputs = prefetched(frames) if max_frames is None else itertools.islice(prefetched(frames), max_frames)
+    for frame, motion in _motions(source, inputs):
+        if isinstance(motion, InputError):
             rejected += 1
             motion, pose = None, nan_pose
         else:
