@@ -4,6 +4,9 @@ Starts ``python -m tartanvo_ros.node`` as its own process, publishes a synthetic
 with CameraInfo at ``rate_hz`` (slower than inference, so latency is not queueing), and measures for
 each odometry message the time since its image was published. Also reports the node's peak RSS
 (``VmHWM`` of its process). DDS stays on localhost (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+The frames are the rendered EuRoC-like ones of ``tartanvo-bench``'s default-pipeline cases; before the node
+starts, the same frames go through ``VOSession.process`` in this process (the node's threads) to give the
+compute time the latency is compared with.
 """
 from __future__ import annotations
 
@@ -29,7 +32,7 @@ def _peak_rss_mb(pid: int) -> Optional[float]:
     return None
 
 
-def run_node_benchmark(frames: int = 60, rate_hz: float = 10.0, checkpoint: str = "", warmup: int = 5) -> Dict[str, Any]:
+def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str = "", warmup: int = 5) -> Dict[str, Any]:
     """Latency statistics (ms) of the node on a synthetic stream; see the module docstring."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = DOMAIN_ID
@@ -40,7 +43,10 @@ def run_node_benchmark(frames: int = 60, rate_hz: float = 10.0, checkpoint: str 
 
     from msg_adapters import numpy_to_image
 
-    from .bench import EUROC_K, _frames
+    from .bench import EUROC_K, _rendered_frames
+
+    bgr, k = _rendered_frames(frames)
+    compute_ms = _pipeline_compute_ms(bgr, k, checkpoint)
 
     args = [sys.executable, "-m", "tartanvo_ros.node", "--ros-args", "-r", "image:=/bench/image",
             "-r", "camera_info:=/bench/camera_info"]
@@ -71,7 +77,7 @@ def run_node_benchmark(frames: int = 60, rate_hz: float = 10.0, checkpoint: str 
             if node_proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"node did not come up: {node_proc.stderr.read().decode()[-2000:] if node_proc.stderr else ''}")
             executor.spin_once(timeout_sec=0.05)
-        gray = [f[:, :, 0].copy() for f in _frames(frames, 480, 752)]
+        gray = [np.ascontiguousarray(f[:, :, 0]) for f in bgr]
         period = 1.0 / rate_hz
         for i, img in enumerate(gray):
             stamp_ns = 1_000_000_000 + i * int(period * 1e9)
@@ -100,4 +106,29 @@ def run_node_benchmark(frames: int = 60, rate_hz: float = 10.0, checkpoint: str 
         "latency_ms_p99": float(np.percentile(ms, 99)) if len(ms) else float("nan"),
         "node_peak_rss_mb": rss,
         "rate_hz": rate_hz,
+        "pipeline_compute_ms_median": compute_ms,
+        "p99_over_compute": float(np.percentile(ms, 99)) / compute_ms if len(ms) else float("nan"),
     }
+
+
+def _pipeline_compute_ms(frames: List[np.ndarray], k: Any, checkpoint: str) -> float:
+    """Median ``VOSession.process`` time (ms) over ``frames`` in this process, with the node's model and threads."""
+    import torch
+
+    from .checkpoint import default_checkpoint_path, load_checkpoint
+    from .pipeline import PipelineConfig, VOSession, recommended_torch_threads
+
+    model = load_checkpoint(checkpoint or default_checkpoint_path())
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(recommended_torch_threads(model))
+    try:
+        session = VOSession(model, PipelineConfig())
+        times = []
+        for i, frame in enumerate(frames):
+            start = time.perf_counter()
+            session.process(frame, i * 100_000_000, k)
+            if i:
+                times.append((time.perf_counter() - start) * 1e3)
+    finally:
+        torch.set_num_threads(previous_threads)
+    return float(np.median(times))

@@ -92,6 +92,9 @@ MOTION_SOURCES = ("network", "refined", "essential")
 PRECISIONS = ("fp32", "bf16")
 ESSENTIAL_START_SUBSAMPLE = 3
 """The essential-matrix start of the refinement uses every 3rd correspondence (RANSAC cost; it is refined on all)."""
+ESSENTIAL_START_MAX_ITERATIONS = 100
+"""RANSAC iterations at most for that start: it is one of two starts, so a pair it cannot solve in 100 iterations
+(inliers well under half) costs ~45 ms instead of ~0.45 s and is left to the network's start."""
 
 
 @dataclass
@@ -277,7 +280,8 @@ class VOSession:
         T_prev_curr, raw_norm = motion_from_network_output(pose_np, self.pose_std)
         matches = correspondences_from_flow(pair.flow_px, pair.net_intrinsics, self.config.correspondence_stride)
         if self.config.motion == "refined":
-            T_essential = essential_matrix_motion(matches.every(ESSENTIAL_START_SUBSAMPLE), pair.net_intrinsics)
+            T_essential = essential_matrix_motion(matches.every(ESSENTIAL_START_SUBSAMPLE), pair.net_intrinsics,
+                                                  max_iterations=ESSENTIAL_START_MAX_ITERATIONS)
             starts = () if T_essential is None else (T_essential,)
             T_prev_curr, residual = refine_motion(matches, T_prev_curr, self.config.refine_iterations, extra_starts=starts)
         else:

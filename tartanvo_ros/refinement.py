@@ -227,9 +227,13 @@ def _vote_sign(c: Correspondences, T: FloatArray, residual: FloatArray) -> Float
 
 
 def essential_matrix_motion(
-    c: Correspondences, k: Intrinsics, threshold_px: float = 1.0, seed: int = 0
+    c: Correspondences, k: Intrinsics, threshold_px: float = 1.0, seed: int = 0, max_iterations: int = 1000
 ) -> Optional[FloatArray]:
-    """Classical baseline: RANSAC essential matrix + cheirality vote; ``None`` when no E is found."""
+    """Classical baseline: RANSAC essential matrix + cheirality vote; ``None`` when no E is found.
+
+    RANSAC stops early once 99.9 % confidence is reached (a few ms on a good pair); ``max_iterations`` bounds
+    the time on hopeless pairs (1000 iterations of the 5-point solver take ~0.45 s on the 2-core machine).
+    """
     if len(c.x1) < 8:
         return None
     cv2.setRNGSeed(seed)
@@ -237,7 +241,8 @@ def essential_matrix_motion(
     p1 = (c.x1 @ kmat.T)[:, :2]
     p2 = (c.x2 @ kmat.T)[:, :2]
     try:
-        e, inliers = cv2.findEssentialMat(p1, p2, kmat, method=cv2.RANSAC, prob=0.999, threshold=threshold_px)
+        e, inliers = cv2.findEssentialMat(p1, p2, kmat, method=cv2.RANSAC, prob=0.999, threshold=threshold_px,
+                                          maxIters=max_iterations)
     except cv2.error:  # degenerate input, e.g. no motion at all: OpenCV's polynomial solver asserts
         return None
     if e is None or e.shape != (3, 3):

@@ -251,3 +251,16 @@ def test_offline_rectification_is_the_nodes(recordings):
     np.testing.assert_array_equal(ours_bgr, node_bgr)
     assert ours_k == node_k
     assert not np.array_equal(ours_bgr, frame.bgr)  # rectification did something
+
+
+def test_replay_benchmark_recording_plays_its_frames_back_and_forth(tmp_path):
+    from tartanvo_ros.replay.benchmark import make_recording
+
+    folder = make_recording(tmp_path / "bench", frames=10, distinct=4)
+    rows = (folder / "mav0" / "cam0" / "data.csv").read_text().splitlines()[1:]
+    stamps = [int(r.split(",")[0]) for r in rows]
+    names = [r.split(",")[1] for r in rows]
+    distinct = sorted(set(names))
+    assert len(rows) == 10 and len(distinct) == 4
+    assert [distinct.index(n) for n in names] == [0, 1, 2, 3, 2, 1, 0, 1, 2, 3]  # no jump from the last frame to the first
+    assert all(b - a == 50_000_000 for a, b in zip(stamps, stamps[1:]))

@@ -2,8 +2,9 @@
 
 ``python -m tartanvo_ros.replay.benchmark [--checkpoint FILE] [--frames 600] [--distinct 20] [--threads 0]``
 
-Renders ``distinct`` frames with the synthetic renderer and repeats them (new stamps, 20 Hz) into a EuRoC
-ASL folder of ``frames`` images (rendering 600 frames would take longer than replaying them), then times:
+Renders ``distinct`` consecutive frames with the synthetic renderer and plays them forwards and backwards
+(0, 1, ..., n-1, n-2, ..., 0, 1, ...: the camera flies back and forth, no jumps; new stamps, 20 Hz) into a EuRoC
+ASL folder of ``frames`` images (rendering all 600 would take as long as replaying them), then times:
 
 - ``read_rectify_s``: reading the PNGs and rectifying them (plumb_bob), no network;
 - ``replay_loop_s``: the offline loop through the pipeline (``runtime_s`` of ``metrics.json``);
@@ -29,7 +30,7 @@ import numpy as np
 
 
 def make_recording(folder: Path, frames: int, distinct: int, seed: int = 0) -> Path:
-    """A EuRoC ASL folder of ``frames`` images at 20 Hz cycling ``distinct`` rendered 752x480 frames; no ground truth."""
+    """A EuRoC ASL folder of ``frames`` images at 20 Hz, ``distinct`` rendered 752x480 frames back and forth; no ground truth."""
     from tartanvo_ros.synthetic.bags import euroc_spec
     from tartanvo_ros.synthetic.euroc import write_euroc
 
@@ -39,7 +40,9 @@ def make_recording(folder: Path, frames: int, distinct: int, seed: int = 0) -> P
     names = [f"{s}.png" for s in spec.stamps_ns()]
     step = round(1e9 / spec.rate_hz)
     rows = ["#timestamp [ns],filename"]
-    rows += [f"{spec.start_ns + i * step},{names[i % distinct]}" for i in range(frames)]
+    period = max(1, 2 * distinct - 2)
+    order = [i % period if i % period < distinct else period - i % period for i in range(frames)]
+    rows += [f"{spec.start_ns + i * step},{names[j]}" for i, j in enumerate(order)]
     (mav0 / "cam0" / "data.csv").write_text("\n".join(rows) + "\n")
     return folder
 
