@@ -349,7 +349,8 @@ def main(argv: "List[str] | None" = None) -> int:
             f"p50 {node_result['latency_ms_p50']:.1f} ms, p99 {node_result['latency_ms_p99']:.1f} ms, "
             f"{node_result['odometry_received']}/{node_result['frames_published'] - 1} odometry messages, "
             f"node peak RSS {node_result['node_peak_rss_mb']:.0f} MB; pipeline compute on the same frames "
-            f"{node_result['pipeline_compute_ms_median']:.1f} ms: p99 = {node_result['p99_over_compute']:.2f}x compute"
+            f"{node_result['pipeline_compute_ms_median']:.1f} ms: p99 = {node_result['p99_over_compute']:.2f}x compute; the node's "
+            f"own inference {node_result['node_inference_ms_mean']:.1f} ms: p99 = {node_result['p99_over_node_inference']:.2f}x"
         )
     if args.json:
         with open(args.json, "w") as fh:

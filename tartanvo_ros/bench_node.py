@@ -4,9 +4,10 @@ Starts ``python -m tartanvo_ros.node`` as its own process, publishes a synthetic
 with CameraInfo at ``rate_hz`` (slower than inference, so latency is not queueing), and measures for
 each odometry message the time since its image was published. Also reports the node's peak RSS
 (``VmHWM`` of its process). DDS stays on localhost (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
-The frames are the rendered EuRoC-like ones of ``tartanvo-bench``'s default-pipeline cases; before the node
-starts, the same frames go through ``VOSession.process`` in this process (the node's threads) to give the
-compute time the latency is compared with.
+The frames are the rendered EuRoC-like ones of ``tartanvo-bench``'s default-pipeline cases. The latency is
+compared with two compute times: the same frames through ``VOSession.process`` in this process before the node
+starts (back to back, the node's threads), and the node's own mean inference time (``inference_ms_mean`` of its
+``/diagnostics``, last 50 frames, paced at ``rate_hz`` beside DDS).
 """
 from __future__ import annotations
 
@@ -37,6 +38,7 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = DOMAIN_ID
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import CameraInfo, Image
@@ -65,6 +67,15 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
         lambda msg: latencies.append(time.perf_counter() - sent[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec]),
         10,
     )
+    node_inference: List[float] = []  # the node's own inference_ms_mean (last 50 frames) from /diagnostics
+
+    def on_diagnostics(msg: Any) -> None:
+        for status in msg.status:
+            for kv in status.values:
+                if kv.key == "inference_ms_mean" and float(kv.value) > 0:
+                    node_inference.append(float(kv.value))
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     image_pub = node.create_publisher(Image, "/bench/image", qos_profile_sensor_data)
     info_pub = node.create_publisher(CameraInfo, "/bench/camera_info", qos_profile_sensor_data)
     info = CameraInfo(width=EUROC_K.width, height=EUROC_K.height, distortion_model="plumb_bob")
@@ -108,6 +119,8 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
         "rate_hz": rate_hz,
         "pipeline_compute_ms_median": compute_ms,
         "p99_over_compute": float(np.percentile(ms, 99)) / compute_ms if len(ms) else float("nan"),
+        "node_inference_ms_mean": node_inference[-1] if node_inference else float("nan"),
+        "p99_over_node_inference": float(np.percentile(ms, 99)) / node_inference[-1] if len(ms) and node_inference else float("nan"),
     }
 
 
