@@ -32,7 +32,8 @@ def test_keep_freed_memory_stops_page_faults_on_reallocation():
     default = _faults("default")
     kept = _faults("keep")
     assert kept["applied"] is True
-    # 93 MiB = 23808 pages per round: the default allocator maps fresh pages every round (large blocks are
-    # mmap'ed and unmapped), the tuned one reuses its heap once it has grown (rounds 4-8 fault-free here).
-    assert min(default["faults"][3:]) > 10000
+    # 93 MiB = 23808 pages per round. The default allocator maps fresh pages for blocks above its (adaptive, at most
+    # 32 MiB) mmap threshold, so it keeps faulting for a while (how long varies); the tuned one reuses its heap once
+    # it has grown (rounds 5-8 fault-free on the development machine).
+    assert sum(default["faults"][1:]) > 2 * sum(kept["faults"][1:])
     assert max(kept["faults"][4:]) < 500
