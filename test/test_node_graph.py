@@ -140,7 +140,8 @@ def test_parameter_changes_are_validated(make_graph):
 @pytest.mark.parametrize(
     "params, fragment",
     [({"device": "tpu"}, "device"), ({"matcher": "pwc"}, "matcher"), ({"num_threads": -1}, "num_threads"),
-     ({"camera_to_base": [1.0, 2.0]}, "camera_to_base"), ({"checkpoint": "/nonexistent/model.pt"}, "/nonexistent/model.pt")],
+     ({"camera_to_base": [1.0, 2.0]}, "camera_to_base"), ({"checkpoint": "/nonexistent/model.pt"}, "/nonexistent/model.pt"),
+     ({"precision": "bf16"}, "DIS matcher has none"), ({"precision": "fp16"}, "precision")],
 )
 def test_invalid_startup_parameters_raise_a_startup_error(checkpoint, params, fragment):
     from rclpy.parameter import Parameter

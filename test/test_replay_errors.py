@@ -130,6 +130,12 @@ def test_missing_checkpoint(recordings, tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_bf16_with_a_dis_checkpoint_is_refused_before_reading(recordings, random_checkpoint, tmp_path, capsys):
+    _fails([str(recordings["mcap"]), "--out", str(tmp_path / "o"), "--checkpoint", str(random_checkpoint),
+            "--precision", "bf16", "--gt-offset", *OFFSET], 12, capsys, "precision 'bf16'", "DIS matcher has none")
+    assert not (tmp_path / "o").exists()
+
+
 def _copy_with_corrupt_images(source: Path, target: Path) -> None:
     """Copy a ROS 2 bag; image 4 gets bytes that do not deserialise, image 7 a data array of the wrong size."""
     store = get_typestore(Stores.ROS2_JAZZY)
