@@ -67,7 +67,6 @@ class MotionEstimate:
 class _Frame:
     stamp_ns: int
     features: Any
-    texture_fraction: float
 
 
 @dataclass(frozen=True)
@@ -79,7 +78,8 @@ class MatchedPair:
     """(1, 2, 112, 160) flow / ``flow_norm`` as the matcher returned it (on the matcher's device)."""
     flow_px: FloatArray
     """(2, 112, 160) the same flow in pixels of the 640x448 network image (finite)."""
-    texture_fraction: float
+    gray: npt.NDArray[np.uint8]
+    """The current frame's 640x448 grayscale network image (its texture is measured in the motion stage)."""
     net_intrinsics: Intrinsics
     """Pinhole intrinsics of the 640x448 network image."""
     layer: torch.Tensor
@@ -249,7 +249,7 @@ class VOSession:
         net_bgr = apply_transform(bgr, self._transform)
         gray = np.ascontiguousarray(cv2.cvtColor(net_bgr, cv2.COLOR_BGR2GRAY))
         with torch.inference_mode():
-            frame = _Frame(stamp_ns, self._encode(net_bgr, gray), texture_fraction(gray))
+            frame = _Frame(stamp_ns, self._encode(net_bgr, gray))
             prev = self._prev
             if prev is None or stamp_ns - prev.stamp_ns > self.config.max_gap_ns:
                 if prev is not None:
@@ -262,7 +262,7 @@ class VOSession:
         if not np.all(np.isfinite(flow_px)):
             raise InputError("the matcher produced a non-finite flow for this pair; frame skipped")
         self._prev = frame
-        return MatchedPair(stamp_ns, flow, flow_px, frame.texture_fraction, self._net_intrinsics, self._layer,
+        return MatchedPair(stamp_ns, flow, flow_px, gray, self._net_intrinsics, self._layer,
                            (time.perf_counter() - start) * 1e3)
 
     def estimate(self, pair: MatchedPair) -> MotionEstimate:
@@ -296,7 +296,7 @@ class VOSession:
             T_prev_curr=T_prev_curr,
             translation_norm_raw=raw_norm,
             flow_median_px=float(np.median(mags)),
-            texture_fraction=pair.texture_fraction,
+            texture_fraction=texture_fraction(pair.gray),
             epipolar_residual_px=residual,
             inference_ms=pair.match_ms + (time.perf_counter() - start) * 1e3,
         )
