@@ -13,8 +13,6 @@ import contextlib
 import logging
 import math
 import os
-import queue
-import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Iterator, Optional, TypeVar, Union
@@ -24,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from .background import run_ahead
 from .errors import InputError
 from .geometry import R_BASE_OPTICAL, R_TARTAN_OPTICAL, change_basis, make_transform, matrix_from_rotvec, se3_inverse
 from .network import DISMatcher, VONet
@@ -307,8 +306,15 @@ StageResult = Union[MotionEstimate, None, InputError]
 """What ``pipelined`` yields per frame: the motion, ``None`` (first frame or restart) or the frame's ``InputError``."""
 
 
-class _Done:
-    """Marks the end of the matching thread's stream."""
+def _matched(
+    session: VOSession, frames: Iterable["tuple[_Tag, npt.NDArray[np.uint8], int, Intrinsics]"]
+) -> Iterator["tuple[_Tag, Union[MatchedPair, None, InputError]]"]:
+    """``session.match`` of each frame, an ``InputError`` handed on as the frame's result."""
+    for tag, bgr, stamp_ns, k in frames:
+        try:
+            yield tag, session.match(bgr, stamp_ns, k)
+        except InputError as exc:
+            yield tag, exc
 
 
 def pipelined(
@@ -317,45 +323,11 @@ def pipelined(
     """``session.process`` over ``(tag, bgr, stamp_ns, k)`` items, with ``match`` of frame t+1 overlapping ``estimate`` of t.
 
     Results come in input order and equal those of calling ``process`` frame by frame. The matching stage runs in a
-    background thread one frame ahead (OpenCV and torch release the GIL, so on two cores the stages run at once);
-    an exception other than ``InputError`` from either stage is re-raised here. Abandoning the iterator stops the thread.
+    background thread one frame ahead (``background.run_ahead``); an exception other than ``InputError`` from either
+    stage is re-raised here. Abandoning the iterator stops the thread.
     """
-    handoff: "queue.Queue[Union[tuple[_Tag, Union[MatchedPair, None, InputError]], BaseException, _Done]]" = queue.Queue(1)
-    stop = threading.Event()
-
-    def put(item: "Union[tuple[_Tag, Union[MatchedPair, None, InputError]], BaseException, _Done]") -> bool:
-        while not stop.is_set():
-            try:
-                handoff.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def matcher() -> None:
-        try:
-            for tag, bgr, stamp_ns, k in frames:
-                try:
-                    matched: Union[MatchedPair, None, InputError] = session.match(bgr, stamp_ns, k)
-                except InputError as exc:
-                    matched = exc
-                if not put((tag, matched)):
-                    return
-        except BaseException as exc:  # handed to the consumer, which re-raises it
-            put(exc)
-            return
-        put(_Done())
-
-    thread = threading.Thread(target=matcher, name="vo-match", daemon=True)
-    thread.start()
-    try:
-        while True:
-            item = handoff.get()
-            if isinstance(item, _Done):
-                return
-            if isinstance(item, BaseException):
-                raise item
-            tag, matched = item
+    with contextlib.closing(run_ahead(_matched(session, frames), 1, "vo-match")) as matches:
+        for tag, matched in matches:
             if isinstance(matched, MatchedPair):
                 try:
                     yield tag, session.estimate(matched)
@@ -363,9 +335,6 @@ def pipelined(
                     yield tag, exc
             else:
                 yield tag, matched
-    finally:
-        stop.set()
-        thread.join(timeout=5.0)
 
 
 @dataclass

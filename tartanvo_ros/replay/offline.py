@@ -8,8 +8,6 @@ the pipeline (tests feed ground-truth motion to check the harness end to end).
 from __future__ import annotations
 
 import itertools
-import queue
-import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -18,6 +16,7 @@ from typing import Optional, Protocol, Union
 import numpy as np
 import numpy.typing as npt
 
+from tartanvo_ros.background import run_ahead
 from tartanvo_ros.errors import InputError
 from tartanvo_ros.evaluation.trajectory import Trajectory
 from tartanvo_ros.geometry import se3_inverse
@@ -67,8 +66,10 @@ PREFETCH_DEPTH = 4
 _Prepared = tuple[RawFrame, npt.NDArray[np.uint8], Intrinsics]
 
 
-class _End:
-    """Marks the end of the reader thread's stream."""
+def _rectified(frames: Iterable[RawFrame]) -> Iterator[_Prepared]:
+    for frame in frames:
+        bgr, k = rectified_input(frame)
+        yield frame, bgr, k
 
 
 def prefetched(frames: Iterable[RawFrame], depth: int = PREFETCH_DEPTH) -> Iterator[_Prepared]:
@@ -77,42 +78,7 @@ def prefetched(frames: Iterable[RawFrame], depth: int = PREFETCH_DEPTH) -> Itera
     OpenCV and torch release the GIL, so the two overlap on a 2-core machine. An exception in the reader
     is re-raised here, in order; abandoning the iterator stops the reader.
     """
-    slots: "queue.Queue[Union[_Prepared, BaseException, _End]]" = queue.Queue(maxsize=depth)
-    stop = threading.Event()
-
-    def put(item: "Union[_Prepared, BaseException, _End]") -> bool:
-        while not stop.is_set():
-            try:
-                slots.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def reader() -> None:
-        try:
-            for frame in frames:
-                bgr, k = rectified_input(frame)
-                if not put((frame, bgr, k)):
-                    return
-        except BaseException as exc:  # handed to the consumer, which re-raises it
-            put(exc)
-            return
-        put(_End())
-
-    thread = threading.Thread(target=reader, name="replay-reader", daemon=True)
-    thread.start()
-    try:
-        while True:
-            item = slots.get()
-            if isinstance(item, _End):
-                return
-            if isinstance(item, BaseException):
-                raise item
-            yield item
-    finally:
-        stop.set()
-        thread.join(timeout=5.0)
+    return run_ahead(_rectified(frames), depth, "replay-reader")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,63 @@
+"""Produce an iterator's items in a background thread, a bounded number ahead of the consumer (no ROS).
+
+The offline replay reads and rectifies frames this way, and ``pipeline.pipelined`` runs its matching stage
+this way: OpenCV and torch release the GIL, so producer and consumer overlap on a 2-core machine.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Iterable, Iterator
+from typing import TypeVar, Union
+
+T = TypeVar("T")
+
+JOIN_TIMEOUT_S = 5.0
+"""How long closing the iterator waits for the producer thread to notice and stop."""
+
+
+class _End:
+    """Marks the end of the producer's stream."""
+
+
+def run_ahead(items: Iterable[T], depth: int, name: str) -> Iterator[T]:
+    """Yield ``items`` in order while a daemon thread named ``name`` produces them, at most ``depth`` ahead.
+
+    An exception raised while producing is re-raised here, after the items produced before it; closing or
+    abandoning the iterator stops the producer.
+    """
+    slots: "queue.Queue[Union[T, BaseException, _End]]" = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def put(item: "Union[T, BaseException, _End]") -> bool:
+        while not stop.is_set():
+            try:
+                slots.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce() -> None:
+        try:
+            for item in items:
+                if not put(item):
+                    return
+        except BaseException as exc:  # handed to the consumer, which re-raises it
+            put(exc)
+            return
+        put(_End())
+
+    thread = threading.Thread(target=produce, name=name, daemon=True)
+    thread.start()
+    try:
+        while True:
+            item = slots.get()
+            if isinstance(item, _End):
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        thread.join(timeout=JOIN_TIMEOUT_S)
