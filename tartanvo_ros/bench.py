@@ -29,6 +29,7 @@ against two peaks: the theoretical one of this CPU (cores x clock x fp32 FLOP/cy
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing as mp
 import os
@@ -120,6 +121,29 @@ def _count_gflop(fn: Callable[[], Any]) -> float:
     return counter.get_total_flops() / 1e9
 
 
+def _streaming_step(model: VONet, frames: List[torch.Tensor], layer: torch.Tensor, bf16: bool) -> Callable[[int], Any]:
+    """Pair ``(i, i + 1)`` of the optimised streaming path: each frame encoded once, the previous pyramid cached.
+
+    ``bf16``: the matching network under bf16 autocast, as ``PipelineConfig(precision="bf16")`` runs it.
+    """
+    cache: Dict[int, Any] = {}
+
+    def arithmetic() -> "contextlib.AbstractContextManager[Any]":
+        return torch.autocast(layer.device.type, dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
+
+    def step(i: int) -> Any:
+        prev = cache.pop(i, None)
+        with arithmetic():
+            if prev is None:
+                prev = model.encode(frames[i])
+            cur = model.encode(frames[i + 1])
+            flow = model.flowNet.decode(prev, cur).float()
+        cache[i + 1] = cur
+        return flow, model.pose_from_flow(flow, layer)
+
+    return step
+
+
 def _bf16_deviation(model: VONet, frames: List[torch.Tensor], layer: torch.Tensor, bf16_step: Callable[[int], Any]) -> Dict[str, float]:
     """Flow end-point error (px of the 640x448 input) and relative pose difference of bf16 against fp32, pair (0, 1)."""
     flow32, pose32 = model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)
@@ -160,38 +184,11 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             if name == "official-plain":
                 step = lambda i: model(frames[i], frames[i + 1], layer)  # noqa: E731
                 gflop = _count_gflop(lambda: step(0))
-            elif name == "official-optimised":
-                cache: Dict[int, Any] = {}
-
-                def step(i: int) -> Any:
-                    prev = cache.pop(i, None)
-                    if prev is None:
-                        prev = model.encode(frames[i])
-                    cur = model.encode(frames[i + 1])
-                    cache[i + 1] = cur
-                    return model.forward_features(prev, cur, layer)
-
+            elif name in ("official-optimised", "official-optimised-bf16"):
+                step = _streaming_step(model, frames, layer, bf16=name.endswith("-bf16"))
                 gflop = _count_gflop(lambda: model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)) - _count_gflop(lambda: model.encode(frames[0]))
-            elif name == "official-optimised-bf16":
-                autocast = torch.autocast(device.type, dtype=torch.bfloat16)
-                bf_cache: Dict[int, Any] = {}
-
-                def encode_bf16(img: torch.Tensor) -> Any:
-                    with autocast:
-                        return model.encode(img)
-
-                def step(i: int) -> Any:
-                    prev = bf_cache.pop(i, None)
-                    if prev is None:
-                        prev = encode_bf16(frames[i])
-                    cur = encode_bf16(frames[i + 1])
-                    bf_cache[i + 1] = cur
-                    with autocast:
-                        flow = model.flowNet.decode(prev, cur).float()
-                    return flow, model.pose_from_flow(flow, layer)
-
-                gflop = _count_gflop(lambda: model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)) - _count_gflop(lambda: model.encode(frames[0]))
-                result["deviation_from_fp32"] = _bf16_deviation(model, frames, layer, step)
+                if name.endswith("-bf16"):
+                    result["deviation_from_fp32"] = _bf16_deviation(model, frames, layer, step)
             elif name == "matching-only":
                 step = lambda i: model.flowNet(frames[i], frames[i + 1])  # noqa: E731
                 gflop = _count_gflop(lambda: step(0))
