@@ -128,6 +128,7 @@ def _pipeline_compute_ms(frames: List[np.ndarray], k: Any, checkpoint: str) -> f
     """Median ``VOSession.process`` time (ms) over ``frames`` in this process, with the node's model and threads."""
     import torch
 
+    from .bench import _time
     from .checkpoint import default_checkpoint_path, load_checkpoint
     from .pipeline import PipelineConfig, VOSession, recommended_torch_threads
 
@@ -136,12 +137,9 @@ def _pipeline_compute_ms(frames: List[np.ndarray], k: Any, checkpoint: str) -> f
     torch.set_num_threads(recommended_torch_threads(model))
     try:
         session = VOSession(model, PipelineConfig())
-        times = []
-        for i, frame in enumerate(frames):
-            start = time.perf_counter()
-            session.process(frame, i * 100_000_000, k)
-            if i:
-                times.append((time.perf_counter() - start) * 1e3)
+        session.process(frames[0], 0, k)
+        times = _time(lambda i: session.process(frames[i + 1], (i + 1) * 100_000_000, k), len(frames) - 1, 0,
+                      torch.device("cpu"))
     finally:
         torch.set_num_threads(previous_threads)
     return float(np.median(times))
