@@ -7,6 +7,7 @@ from msg_adapters.image import (
     encoding_info,
     image_to_bgr8,
     image_to_mono8,
+    image_to_mono8_or_bgr8,
     image_to_numpy,
     numpy_to_image,
 )
@@ -25,6 +26,7 @@ __all__ = [
     "header_stamp_ns",
     "image_to_bgr8",
     "image_to_mono8",
+    "image_to_mono8_or_bgr8",
     "image_to_numpy",
     "is_rectified_topic",
     "make_header",

@@ -91,6 +91,7 @@ _COLOR_TO_GRAY = {
     "bgra8": cv2.COLOR_BGRA2GRAY,
 }
 _GRAY16 = frozenset({"mono16", "16UC1"})
+_GRAY8 = frozenset({"mono8", "8UC1"})
 
 
 def encoding_info(encoding: object) -> EncodingInfo:
@@ -284,6 +285,18 @@ def image_to_mono8(msg: object) -> UInt8Array:
     if name in _YUV_TO_GRAY:
         return _cvt(pixels, _YUV_TO_GRAY[name])
     return _gray8(name, pixels)
+
+
+def image_to_mono8_or_bgr8(msg: object) -> UInt8Array:
+    """The pipeline's input as recorded: ``(H, W)`` uint8 for gray encodings, ``(H, W, 3)`` uint8 BGR for colour.
+
+    mono8/8UC1 return a view, mono16/16UC1 their high byte (as :func:`image_to_mono8`); every other encoding is
+    :func:`image_to_bgr8`. A gray camera thus skips the gray -> BGR -> gray round trip (and 3-channel rectification).
+    """
+    info = encoding_info(get_field(msg, "encoding"))
+    if info.name in _GRAY8 or info.name in _GRAY16:
+        return _gray8(info.name, image_to_numpy(msg))
+    return image_to_bgr8(msg)
 
 
 def _gray8(name: str, pixels: npt.NDArray[Any]) -> UInt8Array:

@@ -13,10 +13,11 @@ its peak RSS is its own. Cases:
   (``precision="bf16"``), plus its deviation from fp32 on the first pair (same weights).
 - ``matching-only`` / ``pose-only``: the two stages of the published network alone (640x448).
 - ``default-pipeline``: the bundled default (DIS matcher + our pose network + the default epipolar
-  refinement) through ``VOSession.process`` on rendered EuRoC-like 752x480 frames, pre/post-processing
+  refinement) through ``VOSession.process`` on rendered EuRoC-like 752x480 gray frames, pre/post-processing
   included; ``default-pipeline-network``: the same with ``motion="network"`` (no refinement);
-  ``default-pipeline-pipelined``: the same frames through ``pipelined`` (matching of frame t+1 overlapping the
-  motion of frame t, as the offline replay runs), ms per frame = wall time / frames (throughput).
+  ``default-pipeline-pipelined``: the same frames through ``pipelined`` (frames admitted in order, their flows
+  computed by ``recommended_matching_workers`` threads at once, overlapping the motion stage, as the offline replay
+  runs), ms per frame = wall time / frames (throughput).
 
 ``--threads 0`` (default) uses the threads the node would: all cores for the published architecture,
 ``recommended_torch_threads`` (1 torch thread) for the DIS-based default pipeline.
@@ -63,15 +64,14 @@ def _frames(n: int, height: int, width: int, seed: int = 0) -> List[np.ndarray]:
 
 
 def _rendered_frames(n: int) -> "tuple[List[np.ndarray], Intrinsics]":
-    """``n`` rendered EuRoC-like 752x480 BGR frames (synthetic room, MAV trajectory, 20 Hz) and their intrinsics."""
-    import cv2
-
+    """``n`` rendered EuRoC-like 752x480 gray frames (EuRoC cam0 is mono8; synthetic room, MAV trajectory, 20 Hz)
+    and their intrinsics."""
     from .synthetic.sequence import Sequence, SequenceSpec
     from .training.evaluate import EUROC_PINHOLE
 
     spec = SequenceSpec(n_frames=n, scene_kind="room", trajectory_kind="mav", level="medium", seed=7, rate_hz=20.0,
                         camera=EUROC_PINHOLE)
-    frames = [cv2.cvtColor(f.image, cv2.COLOR_GRAY2BGR) for f in Sequence(spec).frames()]
+    frames = [np.ascontiguousarray(f.image) for f in Sequence(spec).frames()]
     c = EUROC_PINHOLE
     return frames, Intrinsics(c.fx, c.fy, c.cx, c.cy, c.width, c.height)
 

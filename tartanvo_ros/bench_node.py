@@ -47,8 +47,8 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
 
     from .bench import EUROC_K, _rendered_frames
 
-    bgr, k = _rendered_frames(frames)
-    compute_ms = _pipeline_compute_ms(bgr, k, checkpoint)
+    gray, k = _rendered_frames(frames)
+    compute_ms = _pipeline_compute_ms(gray, k, checkpoint)
 
     args = [sys.executable, "-m", "tartanvo_ros.node", "--ros-args", "-r", "image:=/bench/image",
             "-r", "camera_info:=/bench/camera_info"]
@@ -88,7 +88,6 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
             if node_proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"node did not come up: {node_proc.stderr.read().decode()[-2000:] if node_proc.stderr else ''}")
             executor.spin_once(timeout_sec=0.05)
-        gray = [np.ascontiguousarray(f[:, :, 0]) for f in bgr]
         period = 1.0 / rate_hz
         for i, img in enumerate(gray):
             stamp_ns = 1_000_000_000 + i * int(period * 1e9)

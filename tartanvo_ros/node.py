@@ -33,7 +33,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float32, Header
 from std_srvs.srv import Trigger
 
-from msg_adapters import header_stamp_ns, image_to_bgr8, odometry_msg, pose_stamped_msg, transform_stamped_msg
+from msg_adapters import header_stamp_ns, image_to_mono8_or_bgr8, odometry_msg, pose_stamped_msg, transform_stamped_msg
 from msg_adapters.errors import CameraInfoError, ImageLayoutError, MessageFieldError, TimeRangeError, UnsupportedEncodingError
 
 from .checkpoint import default_checkpoint_path, load_checkpoint
@@ -305,7 +305,7 @@ class TartanVONode(Node):
     @staticmethod
     def _decode(msg: Image) -> Any:
         try:
-            return image_to_bgr8(msg)
+            return image_to_mono8_or_bgr8(msg)
         except UnsupportedEncodingError as exc:
             raise FrameRejected("unsupported_encoding", str(exc)) from exc
         except (ImageLayoutError, MessageFieldError) as exc:
@@ -337,7 +337,7 @@ class TartanVONode(Node):
         try:
             pair = self._session.match(frame, stamp_ns, k)
             estimate = None if pair is None else self._estimate(pair, stamp_ns)
-        except InputError as exc:  # e.g. non-finite flow: session state kept
+        except InputError as exc:  # bad image, stamp or size: session state kept
             raise FrameRejected("model_failure", str(exc)) from exc
         except Exception as exc:  # noqa: BLE001 - a network failure must not kill the node
             self._session.reset()
@@ -347,7 +347,8 @@ class TartanVONode(Node):
         return estimate
 
     def _estimate(self, pair: MatchedPair, stamp_ns: int) -> MotionEstimate:
-        """The motion stage; if it rejects the pair, the frame is still the session's previous frame (and ours)."""
+        """The motion stage; if it rejects the pair (non-finite flow or pose), the frame is still the session's
+        previous frame (and ours)."""
         try:
             return self._session.estimate(pair)
         except InputError:

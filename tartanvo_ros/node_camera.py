@@ -99,14 +99,14 @@ class CameraState:
             self._param_model = parameter_camera_model(self._param_px, self._param_d, width, height)
         return self._param_model
 
-    def prepare(self, bgr: UInt8Image) -> Tuple[UInt8Image, Intrinsics]:
-        """(rectified BGR, its intrinsics) for an (H, W, 3) frame; raises ``FrameRejected``."""
-        height, width = int(bgr.shape[0]), int(bgr.shape[1])
+    def prepare(self, image: UInt8Image) -> Tuple[UInt8Image, Intrinsics]:
+        """(rectified image, its intrinsics) for an (H, W) gray or (H, W, 3) BGR frame; raises ``FrameRejected``."""
+        height, width = int(image.shape[0]), int(image.shape[1])
         model = self._model_for(width, height)
         if (model.width, model.height) != (width, height):
             raise FrameRejected(
                 "size_mismatch", f"image is {width}x{height} but the CameraInfo describes {model.width}x{model.height}"
             )
-        out = bgr if self.already_rectified else model.rectify_image(bgr)
+        out = image if self.already_rectified else model.rectify_image(image)
         k = model.rectified_intrinsics
         return np.ascontiguousarray(out), Intrinsics(k.fx, k.fy, k.cx, k.cy, width, height)

@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Iterator, Optional, TypeVar, Union
 
@@ -69,14 +70,29 @@ class _Frame:
 
 
 @dataclass(frozen=True)
+class PendingPair:
+    """The output of ``VOSession.admit``: an accepted frame paired with the previous one, input of ``VOSession.flow``."""
+
+    stamp_ns: int
+    prev_features: Any
+    features: Any
+    """Both frames' matcher features (DIS: the 640x448 gray images; PWC-Net: the feature pyramids)."""
+    gray: npt.NDArray[np.uint8]
+    """The current frame's 640x448 grayscale network image."""
+    net_intrinsics: Intrinsics
+    layer: torch.Tensor
+    admit_ms: float
+
+
+@dataclass(frozen=True)
 class MatchedPair:
-    """The output of ``VOSession.match``: a frame's flow from the previous frame, input of ``VOSession.estimate``."""
+    """The output of ``VOSession.match`` (or ``flow``): a frame's flow from the previous frame, input of ``VOSession.estimate``."""
 
     stamp_ns: int
     flow: torch.Tensor
     """(1, 2, 112, 160) flow / ``flow_norm`` as the matcher returned it (on the matcher's device)."""
     flow_px: FloatArray
-    """(2, 112, 160) the same flow in pixels of the 640x448 network image (finite)."""
+    """(2, 112, 160) the same flow in pixels of the 640x448 network image (``estimate`` rejects it if not finite)."""
     gray: npt.NDArray[np.uint8]
     """The current frame's 640x448 grayscale network image (its texture is measured in the motion stage)."""
     net_intrinsics: Intrinsics
@@ -84,7 +100,7 @@ class MatchedPair:
     layer: torch.Tensor
     """(1, 2, 112, 160) intrinsics layer on the session's device."""
     match_ms: float
-    """Compute time of the matching stage."""
+    """Compute time of the matching stage (admission and flow)."""
 
 
 MOTION_SOURCES = ("network", "refined", "essential")
@@ -157,17 +173,19 @@ def texture_fraction(gray: npt.NDArray[np.uint8]) -> float:
     """Fraction of pixels whose Sobel gradient magnitude exceeds ``TEXTURE_GRADIENT_THRESHOLD``."""
     gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
-    mag = cv2.magnitude(gx, gy) / 8.0  # Sobel 3x3 gain is 8 per unit gradient
-    return float(np.mean(mag > TEXTURE_GRADIENT_THRESHOLD))
+    # Sobel 3x3 gain is 8 per unit gradient (a power of two: comparing against 8 x threshold is exact).
+    textured = cv2.compare(cv2.magnitude(gx, gy), 8.0 * TEXTURE_GRADIENT_THRESHOLD, cv2.CMP_GT)
+    return cv2.countNonZero(textured) / float(gray.size)
 
 
 class VOSession:
     """Frame-to-frame visual odometry over a stream of images of one camera.
 
     ``process`` returns the motion from the previous accepted frame, or ``None`` for the first frame
-    (or after a restart). It raises ``InputError`` for an unusable frame: if the frame could not be matched
-    (bad image, stamp, size, non-finite flow) the state is left as it was; if only the motion stage failed
-    (non-finite pose), the frame still becomes the previous frame, as in ``pipelined``.
+    (or after a restart). It raises ``InputError`` for an unusable frame: if the frame itself is unusable
+    (bad image, stamp, size) the state is left as it was; if only the pair's motion failed (non-finite flow or
+    pose), the frame still becomes the previous frame. Stages: ``admit`` (per-stream state, in frame order),
+    ``flow`` and ``estimate`` (no per-stream state); ``pipelined`` overlaps them across frames.
     """
 
     def __init__(self, model: VONet, config: Optional[PipelineConfig] = None) -> None:
@@ -215,61 +233,75 @@ class VOSession:
             return torch.autocast(self.device.type, dtype=torch.bfloat16)
         return contextlib.nullcontext()
 
-    def _encode(self, net_bgr: npt.NDArray[np.uint8], gray: npt.NDArray[np.uint8]) -> Any:
+    def _encode(self, net_image: npt.NDArray[np.uint8]) -> "tuple[Any, npt.NDArray[np.uint8]]":
+        """The matcher's features of a 640x448 gray or BGR image, and the image in gray."""
+        gray = net_image if net_image.ndim == 2 else np.ascontiguousarray(cv2.cvtColor(net_image, cv2.COLOR_BGR2GRAY))
         if self._is_dis:
-            return DISMatcher.encode_gray(gray)
+            return DISMatcher.encode_gray(gray), gray
+        net_bgr = net_image if net_image.ndim == 3 else cv2.cvtColor(net_image, cv2.COLOR_GRAY2BGR)
         tensor = torch.from_numpy(to_network_tensor_layout(net_bgr))[None].to(self.device)
         with self._matcher_arithmetic():
-            return self.model.encode(tensor)
+            return self.model.encode(tensor), gray
 
-    def process(self, bgr: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[MotionEstimate]:
-        """Feed one (H, W, 3) uint8 BGR frame (already rectified) taken at ``stamp_ns`` with intrinsics ``k``.
+    def process(self, image: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[MotionEstimate]:
+        """Feed one uint8 frame (already rectified) taken at ``stamp_ns`` with intrinsics ``k``.
 
-        The same as ``estimate(match(...))``; ``pipelined`` runs the two stages of consecutive frames at once.
+        ``image`` is (H, W) gray or (H, W, 3) BGR; pass a gray camera's frames as (H, W): identical results,
+        less work. The same as ``estimate(match(...))``; ``pipelined`` overlaps the stages of consecutive frames.
         """
-        pair = self.match(bgr, stamp_ns, k)
+        pair = self.match(image, stamp_ns, k)
         return None if pair is None else self.estimate(pair)
 
-    def match(self, bgr: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[MatchedPair]:
-        """Stage 1: prepare the frame and compute its flow from the previous frame (``None`` for a first frame).
+    def match(self, image: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[MatchedPair]:
+        """Stage 1: ``flow(admit(...))``, the frame's flow from the previous frame (``None`` for a first frame)."""
+        pending = self.admit(image, stamp_ns, k)
+        return None if pending is None else self.flow(pending)
 
-        Raises ``InputError`` for an unusable frame and then leaves the state as it was; otherwise the frame
-        becomes the previous frame of the next call.
+    def admit(self, image: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[PendingPair]:
+        """Check and prepare an (H, W) gray or (H, W, 3) BGR frame, encode it and pair it with the previous frame.
+
+        Returns ``None`` for a first frame (or a restart after a gap). Raises ``InputError`` for an unusable frame
+        (image, stamp, size) and then leaves the state as it was; otherwise the frame becomes the previous frame
+        of the next call, whatever later becomes of this pair's motion.
         """
-        if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8:
-            raise InputError(f"expected an (H, W, 3) uint8 BGR image, got {bgr.dtype} {bgr.shape}")
+        if image.dtype != np.uint8 or not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
+            raise InputError(f"expected an (H, W) gray or (H, W, 3) BGR uint8 image, got {image.dtype} {image.shape}")
         if self._prev is not None and stamp_ns <= self._prev.stamp_ns:
             raise InputError(
                 f"stamp {stamp_ns} ns is not after the previous frame's {self._prev.stamp_ns} ns (repeated or backwards)"
             )
-        self._prepare_geometry(k, bgr.shape[1], bgr.shape[0])
+        self._prepare_geometry(k, image.shape[1], image.shape[0])
         assert self._transform is not None and self._layer is not None and self._net_intrinsics is not None
         start = time.perf_counter()
-        net_bgr = apply_transform(bgr, self._transform)
-        gray = np.ascontiguousarray(cv2.cvtColor(net_bgr, cv2.COLOR_BGR2GRAY))
         with torch.inference_mode():
-            frame = _Frame(stamp_ns, self._encode(net_bgr, gray))
-            prev = self._prev
-            if prev is None or stamp_ns - prev.stamp_ns > self.config.max_gap_ns:
-                if prev is not None:
-                    LOG.info("gap of %.3f s exceeds max_gap: pairing restarts", (stamp_ns - prev.stamp_ns) * 1e-9)
-                self._prev = frame
-                return None
-            with self._matcher_arithmetic():
-                flow = self.model.flowNet.decode(prev.features, frame.features).float()
-            flow_px = flow[0].double().cpu().numpy() * self.flow_norm
-        if not np.all(np.isfinite(flow_px)):
-            raise InputError("the matcher produced a non-finite flow for this pair; frame skipped")
-        self._prev = frame
-        return MatchedPair(stamp_ns, flow, flow_px, gray, self._net_intrinsics, self._layer,
+            features, gray = self._encode(apply_transform(image, self._transform))
+        prev, self._prev = self._prev, _Frame(stamp_ns, features)
+        if prev is None or stamp_ns - prev.stamp_ns > self.config.max_gap_ns:
+            if prev is not None:
+                LOG.info("gap of %.3f s exceeds max_gap: pairing restarts", (stamp_ns - prev.stamp_ns) * 1e-9)
+            return None
+        return PendingPair(stamp_ns, prev.features, features, gray, self._net_intrinsics, self._layer,
                            (time.perf_counter() - start) * 1e3)
+
+    def flow(self, pending: PendingPair) -> MatchedPair:
+        """The matcher's flow of an admitted pair. Uses no per-stream state: ``pipelined`` runs several at once."""
+        start = time.perf_counter()
+        with torch.inference_mode():
+            with self._matcher_arithmetic():
+                flow = self.model.flowNet.decode(pending.prev_features, pending.features).float()
+            flow_px = flow[0].double().cpu().numpy() * self.flow_norm
+        return MatchedPair(pending.stamp_ns, flow, flow_px, pending.gray, pending.net_intrinsics, pending.layer,
+                           pending.admit_ms + (time.perf_counter() - start) * 1e3)
 
     def estimate(self, pair: MatchedPair) -> MotionEstimate:
         """Stage 2: the motion of a matched pair (pose network, then the configured motion source).
 
         Uses no per-stream state, so it may run while ``match`` handles the next frame (``pipelined``).
-        Raises ``InputError`` when the pose network gives a non-finite motion.
+        Raises ``InputError`` when the matcher's flow or the pose network's motion is not finite (the pair's
+        frame stays the session's previous frame).
         """
+        if not np.all(np.isfinite(pair.flow_px)):
+            raise InputError("the matcher produced a non-finite flow for this pair; frame skipped")
         start = time.perf_counter()
         with torch.inference_mode():
             pose = self.model.pose_from_flow(pair.flow, pair.layer)
@@ -302,39 +334,69 @@ class VOSession:
 
 
 _Tag = TypeVar("_Tag")
+MAX_DIS_WORKERS = 4
+"""At most this many DIS flows at once: beyond it the motion stage (one thread) bounds the throughput."""
+PIPELINE_DEPTH = 4
+"""Frames ``pipelined`` admits ahead of the motion stage (bounds memory; buffers the stages' time jitter)."""
 StageResult = Union[MotionEstimate, None, InputError]
 """What ``pipelined`` yields per frame: the motion, ``None`` (first frame or restart) or the frame's ``InputError``."""
 
 
-def _matched(
-    session: VOSession, frames: Iterable["tuple[_Tag, npt.NDArray[np.uint8], int, Intrinsics]"]
-) -> Iterator["tuple[_Tag, Union[MatchedPair, None, InputError]]"]:
-    """``session.match`` of each frame, an ``InputError`` handed on as the frame's result."""
-    for tag, bgr, stamp_ns, k in frames:
+def recommended_matching_workers(model: VONet, cpu_count: Optional[int] = None) -> int:
+    """Threads computing flows at once in ``pipelined``: one per core (at most ``MAX_DIS_WORKERS``) with DIS, else 1.
+
+    DIS runs single-threaded per pair best when pairs run in parallel (set ``cv2.setNumThreads(1)``); a matching
+    network already uses every core through torch.
+    """
+    if not isinstance(model.flowNet, DISMatcher):
+        return 1
+    return max(1, min(MAX_DIS_WORKERS, cpu_count or os.cpu_count() or 1))
+
+
+_Admitted = Union["Future[MatchedPair]", None, InputError]
+
+
+def _admitted(
+    session: VOSession, frames: Iterable["tuple[_Tag, npt.NDArray[np.uint8], int, Intrinsics]"], pool: ThreadPoolExecutor
+) -> Iterator["tuple[_Tag, _Admitted]"]:
+    """``session.admit`` of each frame in order, its pair's flow submitted to ``pool``; an ``InputError`` handed on."""
+    for tag, image, stamp_ns, k in frames:
         try:
-            yield tag, session.match(bgr, stamp_ns, k)
+            pending = session.admit(image, stamp_ns, k)
         except InputError as exc:
             yield tag, exc
+            continue
+        yield tag, None if pending is None else pool.submit(session.flow, pending)
 
 
 def pipelined(
-    session: VOSession, frames: Iterable["tuple[_Tag, npt.NDArray[np.uint8], int, Intrinsics]"]
+    session: VOSession,
+    frames: Iterable["tuple[_Tag, npt.NDArray[np.uint8], int, Intrinsics]"],
+    workers: Optional[int] = None,
 ) -> Iterator["tuple[_Tag, StageResult]"]:
-    """``session.process`` over ``(tag, bgr, stamp_ns, k)`` items, with ``match`` of frame t+1 overlapping ``estimate`` of t.
+    """``session.process`` over ``(tag, image, stamp_ns, k)`` items, with the stages of consecutive frames overlapped.
 
-    Results come in input order and equal those of calling ``process`` frame by frame. The matching stage runs in a
-    background thread one frame ahead (``background.run_ahead``); an exception other than ``InputError`` from either
-    stage is re-raised here. Abandoning the iterator stops the thread.
+    A background thread admits frames in order (``VOSession.admit``) and hands each pair to ``workers`` flow threads
+    (default ``recommended_matching_workers``), at most ``PIPELINE_DEPTH`` frames ahead; this thread runs ``estimate``
+    in frame order. Results come in input order and equal those of calling ``process`` frame by frame. An exception
+    other than ``InputError`` from any stage is re-raised here; abandoning the iterator stops the threads.
     """
-    with contextlib.closing(run_ahead(_matched(session, frames), 1, "vo-match")) as matches:
-        for tag, matched in matches:
-            if isinstance(matched, MatchedPair):
-                try:
-                    yield tag, session.estimate(matched)
-                except InputError as exc:
-                    yield tag, exc
-            else:
-                yield tag, matched
+    n_workers = recommended_matching_workers(session.model) if workers is None else workers
+    if n_workers < 1:
+        raise InputError(f"pipelined needs at least one matching worker, got {n_workers}")
+    pool = ThreadPoolExecutor(n_workers, thread_name_prefix="vo-flow")
+    try:
+        with contextlib.closing(run_ahead(_admitted(session, frames, pool), PIPELINE_DEPTH, "vo-admit")) as admitted:
+            for tag, item in admitted:
+                if isinstance(item, Future):
+                    try:
+                        yield tag, session.estimate(item.result())
+                    except InputError as exc:
+                        yield tag, exc
+                else:
+                    yield tag, item
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 @dataclass

@@ -41,8 +41,8 @@ class OracleMotion:
         self.pose_at = pose_at
         self.prev: Optional[np.ndarray] = None
 
-    def process(self, bgr: np.ndarray, stamp_ns: int, k: object) -> Optional[np.ndarray]:
-        assert bgr.dtype == np.uint8 and bgr.ndim == 3
+    def process(self, image: np.ndarray, stamp_ns: int, k: object) -> Optional[np.ndarray]:
+        assert image.dtype == np.uint8 and image.ndim in (2, 3)
         pose = self.pose_at(self.spec.time_s(stamp_ns))
         prev, self.prev = self.prev, pose
         return None if prev is None else se3_inverse(prev) @ pose

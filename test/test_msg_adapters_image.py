@@ -211,6 +211,29 @@ def test_16bit_keeps_high_byte(image_type: Any) -> None:
         np.testing.assert_array_equal(msg_adapters.image_to_bgr8(msg), np.repeat(expected[:, :, None], 3, axis=2))
 
 
+def test_mono8_or_bgr8_keeps_gray_gray_and_turns_colour_into_bgr(image_type: Any) -> None:
+    gray = random_pixels("mono8", 3, 4)
+    for encoding in ("mono8", "8UC1"):
+        out = msg_adapters.image_to_mono8_or_bgr8(msg_adapters.numpy_to_image(gray, encoding, image_type))
+        assert out.shape == (3, 4) and out.dtype == np.uint8
+        np.testing.assert_array_equal(out, gray)
+    wide = (gray.astype(np.uint16) << 8) | 0x7F
+    for encoding in ("mono16", "16UC1"):
+        out = msg_adapters.image_to_mono8_or_bgr8(msg_adapters.numpy_to_image(wide, encoding, image_type))
+        np.testing.assert_array_equal(out, gray)
+    bgr = random_pixels("bgr8", 3, 4)
+    for encoding, pixels in (("bgr8", bgr), ("rgb8", bgr[:, :, ::-1])):
+        msg = msg_adapters.numpy_to_image(np.ascontiguousarray(pixels), encoding, image_type)
+        np.testing.assert_array_equal(msg_adapters.image_to_mono8_or_bgr8(msg), bgr)
+    bayer = msg_adapters.numpy_to_image(random_pixels("mono8", 4, 4), "bayer_rggb8", image_type)
+    assert msg_adapters.image_to_mono8_or_bgr8(bayer).shape == (4, 4, 3)  # a colour camera: demosaiced to BGR
+
+
+def test_mono8_or_bgr8_is_a_view_of_mono8_data() -> None:
+    gray = msg_adapters.numpy_to_image(random_pixels("mono8", 4, 5), "mono8", ROSBAGS_IMAGE)
+    assert np.shares_memory(msg_adapters.image_to_mono8_or_bgr8(gray), gray.data)
+
+
 def test_colour_to_bgr8(image_type: Any) -> None:
     bgr = random_pixels("bgr8", 3, 4)
     alpha = random_pixels("mono8", 3, 4, seed=9)[:, :, None]
@@ -429,7 +452,10 @@ def check_outcome(msg: Any, fields: dict[str, Any]) -> None:
     )
     np.testing.assert_array_equal(pixels, expected)
     h, w = fields["height"], fields["width"]
-    for helper, shape in ((msg_adapters.image_to_bgr8, (h, w, 3)), (msg_adapters.image_to_mono8, (h, w))):
+    gray_shaped = fields["encoding"] in ("mono8", "8UC1", "mono16", "16UC1")
+    helpers = ((msg_adapters.image_to_bgr8, (h, w, 3)), (msg_adapters.image_to_mono8, (h, w)),
+               (msg_adapters.image_to_mono8_or_bgr8, (h, w) if gray_shaped else (h, w, 3)))
+    for helper, shape in helpers:
         try:
             out = helper(msg)
         except MsgAdapterError:
@@ -474,7 +500,8 @@ def test_random_messages_rclpy(fields: dict[str, Any]) -> None:
 )
 def test_malformed_messages_only_raise_msg_adapter_error(fields: dict[str, Any]) -> None:
     msg = SimpleNamespace(**fields)
-    for helper in (msg_adapters.image_to_numpy, msg_adapters.image_to_bgr8, msg_adapters.image_to_mono8):
+    for helper in (msg_adapters.image_to_numpy, msg_adapters.image_to_bgr8, msg_adapters.image_to_mono8,
+                   msg_adapters.image_to_mono8_or_bgr8):
         try:
             out = helper(msg)
         except MsgAdapterError:

@@ -7,6 +7,7 @@ import torch
 
 from tartanvo_ros.checkpoint import ModelMetadata, build_model
 from tartanvo_ros.errors import InputError
+from tartanvo_ros.network import DISMatcher
 from tartanvo_ros.pipeline import PipelineConfig, VOSession
 from tartanvo_ros.preprocess import Intrinsics
 
@@ -56,9 +57,28 @@ def test_size_mismatch_and_bad_image(random_model):
     session = VOSession(random_model)
     with pytest.raises(InputError, match="752x480"):
         session.process(textured(shape=(240, 320)), 0, K752)
-    with pytest.raises(InputError, match="uint8"):
-        session.process(np.zeros((480, 752), np.uint8), 0, K752)
+    for bad in (np.zeros((480, 752), np.float32), np.zeros((480, 752, 4), np.uint8), np.zeros((480, 752, 3, 1), np.uint8)):
+        with pytest.raises(InputError, match=r"\(H, W\) gray or \(H, W, 3\) BGR uint8"):
+            session.process(bad, 0, K752)
     assert not session.has_previous
+
+
+@pytest.mark.parametrize("matcher", ["dis", "network"])
+def test_gray_frames_give_exactly_the_results_of_their_bgr_replicas(random_model, matcher):
+    """A gray camera's (H, W) frames skip the gray -> BGR -> gray round trip without changing a bit."""
+    torch.manual_seed(1)
+    model = random_model if matcher == "dis" else build_model(ModelMetadata(matcher="network", pose_width=0.25))
+    gray = textured(4)[:, :, 0]
+    frames = [gray, np.ascontiguousarray(np.roll(gray, 3, axis=1))]
+    results = []
+    for as_bgr in (False, True):
+        session = VOSession(model, PipelineConfig(motion="network" if matcher == "network" else "refined"))
+        for i, frame in enumerate(frames):
+            est = session.process(np.repeat(frame[:, :, None], 3, axis=2) if as_bgr else frame, i * 50_000_000, K752)
+        results.append(est)
+    np.testing.assert_array_equal(results[0].T_prev_curr, results[1].T_prev_curr)
+    assert results[0].flow_median_px == results[1].flow_median_px
+    assert results[0].texture_fraction == results[1].texture_fraction
 
 
 def test_long_gap_restarts_pairing(random_model):
@@ -106,26 +126,91 @@ def _stream():
     return items
 
 
-def test_pipelined_stages_give_the_results_of_process_in_order(random_model):
+class _NaNAfterDarkDIS(DISMatcher):
+    """DIS whose flow is NaN for pairs ending in a black frame (a matcher failure on a valid image)."""
+
+    def decode(self, feats1, feats2):
+        flow = super().decode(feats1, feats2)
+        return flow * float("nan") if feats2[0].max() == 0 else flow
+
+
+@pytest.fixture(scope="module")
+def nan_model(random_model):
+    import copy
+
+    model = build_model(ModelMetadata(matcher="dis", pose_width=0.25))
+    model.flowPoseNet.load_state_dict(random_model.flowPoseNet.state_dict())
+    model.flowNet = _NaNAfterDarkDIS("balanced")
+    model.metadata = copy.copy(random_model.metadata)
+    return model
+
+
+def _stream_with_black_frame():
+    """``_stream`` with a black frame after tag 1: its flow is NaN, so its motion is rejected, yet it becomes the
+    previous frame (the next pair runs from it)."""
+    items = _stream()
+    items.insert(2, (97, np.zeros((480, 752, 3), np.uint8), 50_000_000 + 25_000_000, K752))
+    return items
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_pipelined_stages_give_the_results_of_process_in_order(nan_model, workers):
     from tartanvo_ros.pipeline import MotionEstimate, pipelined
 
     sequential = []
-    session = VOSession(random_model)
-    for tag, img, stamp, k in _stream():
+    session = VOSession(nan_model)
+    for tag, img, stamp, k in _stream_with_black_frame():
         try:
             sequential.append((tag, session.process(img, stamp, k)))
         except InputError as exc:
             sequential.append((tag, exc))
-    overlapped = list(pipelined(VOSession(random_model), _stream()))
+    overlapped = list(pipelined(VOSession(nan_model), _stream_with_black_frame(), workers=workers))
     assert [t for t, _ in overlapped] == [t for t, _ in sequential]
     kinds = [type(r).__name__ for _, r in overlapped]
     assert kinds == [type(r).__name__ for _, r in sequential]
-    assert kinds.count("InputError") == 2 and kinds.count("NoneType") == 2 and kinds.count("MotionEstimate") == 6
+    assert kinds.count("InputError") == 3 and kinds.count("NoneType") == 2 and kinds.count("MotionEstimate") == 6
+    assert "non-finite flow" in str(dict(sequential)[97])
     for (_, a), (_, b) in zip(sequential, overlapped):
         if isinstance(a, MotionEstimate):
             np.testing.assert_allclose(b.T_prev_curr, a.T_prev_curr, atol=1e-12)
+            assert b.flow_median_px == a.flow_median_px
         elif isinstance(a, InputError):
             assert str(a) == str(b)
+
+
+def test_a_pair_whose_flow_fails_still_makes_its_frame_the_previous_one(nan_model):
+    session = VOSession(nan_model)
+    img = textured()
+    session.process(img, 0, K752)
+    with pytest.raises(InputError, match="non-finite flow"):
+        session.process(np.zeros_like(img), 50_000_000, K752)
+    est = session.process(img, 100_000_000, K752)  # paired with the black frame: no texture to match, but finite
+    assert est is not None and np.all(np.isfinite(est.T_prev_curr))
+
+
+def test_dis_matcher_gives_each_thread_its_own_opencv_instance():
+    import threading
+
+    matcher = DISMatcher("balanced")
+    seen = []
+    thread = threading.Thread(target=lambda: seen.extend([matcher._dis(), matcher._dis()]))
+    thread.start()
+    thread.join()
+    assert seen[0] is seen[1] and seen[0] is not matcher._dis() and matcher._dis() is matcher._dis()
+    with pytest.raises(ValueError, match="unknown DIS preset"):
+        DISMatcher("turbo")
+
+
+def test_recommended_matching_workers(random_model):
+    from tartanvo_ros.pipeline import MAX_DIS_WORKERS, recommended_matching_workers
+
+    assert [recommended_matching_workers(random_model, n) for n in (1, 2, 16)] == [1, 2, MAX_DIS_WORKERS]
+    network = build_model(ModelMetadata(matcher="network", pose_width=0.25))
+    assert recommended_matching_workers(network, 16) == 1
+    from tartanvo_ros.pipeline import pipelined
+
+    with pytest.raises(InputError, match="at least one matching worker"):
+        next(pipelined(VOSession(random_model), _stream(), workers=0))
 
 
 def test_pipelined_reraises_an_unexpected_error_of_the_matching_stage(random_model):
@@ -169,3 +254,15 @@ def test_bf16_matching_network_gives_a_finite_motion_near_fp32():
         results[precision] = session.process(np.ascontiguousarray(np.roll(img, 2, axis=1)), 50_000_000, K752)
     assert np.all(np.isfinite(results["bf16"].T_prev_curr))
     assert results["bf16"].flow_median_px == pytest.approx(results["fp32"].flow_median_px, rel=0.1, abs=0.05)
+
+
+@pytest.mark.parametrize("step, textured_columns", [(16, 0), (17, 2), (40, 2)])
+def test_texture_fraction_counts_pixels_whose_gradient_exceeds_the_threshold(step, textured_columns):
+    """A vertical step edge of ``step`` grey levels: a gradient of step/2 per pixel on the two columns beside it
+    (Sobel, normalised by its gain of 8) is textured only above TEXTURE_GRADIENT_THRESHOLD (8) grey levels/px."""
+    from tartanvo_ros.pipeline import TEXTURE_GRADIENT_THRESHOLD, texture_fraction
+
+    assert TEXTURE_GRADIENT_THRESHOLD == 8.0
+    gray = np.full((24, 32), 100, np.uint8)
+    gray[:, 16:] += step
+    assert texture_fraction(gray) == pytest.approx(textured_columns / 32)

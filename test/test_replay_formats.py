@@ -231,7 +231,7 @@ def test_offline_rectification_is_the_nodes(recordings):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from msg_adapters import image_to_bgr8
+    from msg_adapters import image_to_mono8_or_bgr8
     from tartanvo_ros.node_camera import CameraState
     from tartanvo_ros.replay.offline import rectified_input
     from tartanvo_ros.replay.recording import BagRecording
@@ -243,14 +243,15 @@ def test_offline_rectification_is_the_nodes(recordings):
                 msgs[c.topic] = reader.deserialize(raw, c.msgtype)
     state = CameraState("auto", "/cam0/image_raw", None)
     state.update_camera_info(msgs["/cam0/camera_info"])
-    node_bgr, node_k = state.prepare(image_to_bgr8(msgs["/cam0/image_raw"]))
+    node_image, node_k = state.prepare(image_to_mono8_or_bgr8(msgs["/cam0/image_raw"]))
     with BagRecording(recordings["mcap"]) as bag:
         frame = next(iter(bag.frames("/cam0/image_raw", "/cam0/camera_info", False)))
-        ours_bgr, ours_k = rectified_input(frame)
+        ours_image, ours_k = rectified_input(frame)
     assert frame.camera.is_distorted
-    np.testing.assert_array_equal(ours_bgr, node_bgr)
+    assert ours_image.shape == (frame.camera.height, frame.camera.width)  # EuRoC's mono8 stays one channel
+    np.testing.assert_array_equal(ours_image, node_image)
     assert ours_k == node_k
-    assert not np.array_equal(ours_bgr, frame.bgr)  # rectification did something
+    assert not np.array_equal(ours_image, frame.image)  # rectification did something
 
 
 def test_replay_benchmark_recording_plays_its_frames_back_and_forth(tmp_path):

@@ -23,7 +23,7 @@ def frames(n: int, fail_at: int = -1, produced: "list[int] | None" = None):
 
 
 def test_order_and_content_are_kept():
-    out = [(f.stamp_ns, int(bgr[0, 0, 0]), k.width) for f, bgr, k in prefetched(frames(20))]
+    out = [(f.stamp_ns, int(image[0, 0, 0]), k.width) for f, image, k in prefetched(frames(20))]
     assert out == [(i, i, 32) for i in range(20)]
 
 

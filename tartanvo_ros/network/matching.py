@@ -6,6 +6,7 @@ OpenCV's DIS optical flow (run at full resolution, then area-downscaled to 1/4).
 """
 from __future__ import annotations
 
+import threading
 from typing import Dict, List, Tuple
 
 import cv2
@@ -47,13 +48,21 @@ class DISMatcher(nn.Module):
     """OpenCV DIS optical flow as a drop-in for the matching network (no learnable parameters).
 
     ``encode`` takes (B, 3, H, W) BGR in [0, 1] like PWC-Net (or use ``encode_gray`` with uint8 images);
-    ``decode`` returns (B, 2, H/4, W/4) flow / ``FLOW_NORM``.
+    ``decode`` returns (B, 2, H/4, W/4) flow / ``FLOW_NORM``. Thread-safe: each thread calling ``decode`` gets
+    its own ``cv2.DISOpticalFlow`` (an instance is not safe to share), so pairs can be matched in parallel.
     """
 
     def __init__(self, preset: str = "medium") -> None:
         super().__init__()
-        self._dis = create_dis(preset)
+        create_dis(preset)  # an unknown preset fails here, not in the first worker thread
         self.preset = preset
+        self._per_thread = threading.local()
+
+    def _dis(self) -> "cv2.DISOpticalFlow":
+        dis = getattr(self._per_thread, "dis", None)
+        if dis is None:
+            dis = self._per_thread.dis = create_dis(self.preset)
+        return dis
 
     def encode(self, image: torch.Tensor) -> List[np.ndarray]:
         return bgr_tensor_to_gray_u8(image)
@@ -67,7 +76,7 @@ class DISMatcher(nn.Module):
 
     def flow_pixels(self, gray1: np.ndarray, gray2: np.ndarray) -> np.ndarray:
         """Full-resolution DIS flow (H, W, 2) float32 in pixels, from gray1 to gray2."""
-        return self._dis.calc(gray1, gray2, None)
+        return self._dis().calc(gray1, gray2, None)
 
     def decode(self, feats1: List[np.ndarray], feats2: List[np.ndarray]) -> torch.Tensor:
         flows = []

@@ -7,7 +7,9 @@ Renders ``distinct`` consecutive frames with the synthetic renderer and plays th
 ASL folder of ``frames`` images (rendering all 600 would take as long as replaying them), then times:
 
 - ``read_rectify_s``: reading the PNGs and rectifying them (plumb_bob), no network;
-- ``replay_loop_s``: the offline loop through the pipeline (``runtime_s`` of ``metrics.json``);
+- ``replay_loop_s``: the offline loop through the pipeline (``runtime_s`` of ``metrics.json``), and ``replay_cpu_s``,
+  the CPU time the process used meanwhile (all threads: ``replay_cpu_s / replay_loop_s`` is the number of cores kept
+  busy; on this shared VM the CPU time of the same work drifts with the host's load);
 - ``replay_total_s``: the whole ``replay()`` call: opening, model load excluded, loop, results written.
 
 Without ``--checkpoint`` the bundled model is used if installed, else a random-weight model of the
@@ -62,7 +64,7 @@ def _model(checkpoint: Optional[Path]) -> tuple[Any, str]:
 class _NoMotion:
     """A motion source that does nothing (times reading and rectification alone)."""
 
-    def process(self, bgr: np.ndarray, stamp_ns: int, k: object) -> None:
+    def process(self, image: np.ndarray, stamp_ns: int, k: object) -> None:
         return None
 
 
@@ -70,7 +72,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int) ->
     """Build the recording in a temp folder, time the stages, return the numbers."""
     import torch
 
-    from tartanvo_ros.pipeline import PipelineConfig, VOSession, recommended_torch_threads
+    from tartanvo_ros.pipeline import PipelineConfig, VOSession, recommended_matching_workers, recommended_torch_threads
     from tartanvo_ros.replay.harness import offline_runner, replay
     from tartanvo_ros.replay.offline import PipelineMotion, run_offline
     from tartanvo_ros.replay.recording import EuRoCRecording
@@ -87,19 +89,21 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int) ->
         torch.set_num_threads(threads)
         keep_freed_memory()  # as tartanvo-replay does
         runner = offline_runner(PipelineMotion(VOSession(model, PipelineConfig())))
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         metrics = replay(folder, Path(tmp) / "out", runner)
-        total_s = time.perf_counter() - start
+        total_s, cpu_s = time.perf_counter() - start, time.process_time() - cpu_start
     return {
         "frames": frames,
         "resolution": "752x480 (EuRoC cam0, plumb_bob, rectified per frame)",
         "model": model_desc,
         "torch_threads": threads,
+        "matching_workers": recommended_matching_workers(model),
         "cpu": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
         "read_rectify_s": round(read_rectify_s, 2),
         "replay_loop_s": round(float(metrics["runtime_s"]), 2),
         "replay_total_s": round(total_s, 2),
+        "replay_cpu_s": round(cpu_s, 2),
         "fps": round(frames / float(metrics["runtime_s"]), 1),
         "target_s": 15.0,
     }

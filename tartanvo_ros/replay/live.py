@@ -1,7 +1,7 @@
 """Live replay: spawn ``tartanvo_node`` (``python -m tartanvo_ros.node``), publish the recording into the ROS
 graph and record ``/tartanvo/odom``.
 
-The harness publishes the frames it would feed offline (rectified ``bgr8`` images on
+The harness publishes the frames it would feed offline (rectified ``mono8`` or ``bgr8`` images (as recorded) on
 ``/tartanvo_replay/image`` with a pinhole CameraInfo of the rectified intrinsics, the node started with
 ``rectified_input:=true``), so both modes run the same pixels through the same ``VOSession`` and
 ``TrajectoryIntegrator``. Pacing:
@@ -186,7 +186,7 @@ def run_live(
         for frame in frames:
             if max_frames is not None and len(stamps) >= max_frames:
                 break
-            bgr, _ = rectified_input(frame)
+            pixels, _ = rectified_input(frame)
             stamp = ns_to_time(frame.stamp_ns, Time)
             if first_stamp is None:
                 first_stamp = frame.stamp_ns
@@ -198,7 +198,8 @@ def run_live(
                 time.sleep(max(0.0, due - time.perf_counter()))
             with recorder.cond:
                 handled_before = recorder.handled()
-            image_pub.publish(numpy_to_image(bgr, "bgr8", Image, stamp_ns=frame.stamp_ns, frame_id="camera_optical_frame"))
+            encoding = "mono8" if pixels.ndim == 2 else "bgr8"
+            image_pub.publish(numpy_to_image(pixels, encoding, Image, stamp_ns=frame.stamp_ns, frame_id="camera_optical_frame"))
             stamps.append(frame.stamp_ns)
             if config.rate <= 0:
                 _wait(recorder, lambda s=frame.stamp_ns, h=handled_before: s in recorder.odom or recorder.handled() > h,

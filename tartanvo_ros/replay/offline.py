@@ -33,8 +33,8 @@ Progress = Callable[[int], None]
 class MotionSource(Protocol):
     """Relative camera motion per frame: ``T_prev_curr`` (optical frame) or None (first frame, restart)."""
 
-    def process(self, bgr: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[FloatArray]:
-        """Motion from the previous frame to this one; raises ``InputError`` for an unusable frame."""
+    def process(self, image: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[FloatArray]:
+        """Motion from the previous frame to this one ((H, W) gray or (H, W, 3) BGR image); raises ``InputError`` for an unusable frame."""
 
 
 class PipelineMotion:
@@ -47,17 +47,17 @@ class PipelineMotion:
     def __init__(self, session: VOSession) -> None:
         self.session = session
 
-    def process(self, bgr: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[FloatArray]:
-        estimate = self.session.process(bgr, stamp_ns, k)
+    def process(self, image: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[FloatArray]:
+        estimate = self.session.process(image, stamp_ns, k)
         return None if estimate is None else estimate.T_prev_curr
 
 
 def rectified_input(frame: RawFrame) -> tuple[npt.NDArray[np.uint8], Intrinsics]:
     """The image and intrinsics the pipeline sees: rectified pixels, intrinsics from ``P``."""
     camera = frame.camera
-    bgr = frame.bgr if frame.rectified else camera.rectify_image(frame.bgr)
+    image = frame.image if frame.rectified else camera.rectify_image(frame.image)
     p = camera.rectified_intrinsics
-    return np.ascontiguousarray(bgr), Intrinsics(p.fx, p.fy, p.cx, p.cy, p.width, p.height)
+    return np.ascontiguousarray(image), Intrinsics(p.fx, p.fy, p.cx, p.cy, p.width, p.height)
 
 
 PREFETCH_DEPTH = 4
@@ -68,8 +68,8 @@ _Prepared = tuple[RawFrame, npt.NDArray[np.uint8], Intrinsics]
 
 def _rectified(frames: Iterable[RawFrame]) -> Iterator[_Prepared]:
     for frame in frames:
-        bgr, k = rectified_input(frame)
-        yield frame, bgr, k
+        image, k = rectified_input(frame)
+        yield frame, image, k
 
 
 def prefetched(frames: Iterable[RawFrame], depth: int = PREFETCH_DEPTH) -> Iterator[_Prepared]:
@@ -112,12 +112,12 @@ class RunResult:
 def _motions(source: MotionSource, inputs: Iterable[_Prepared]) -> Iterator[tuple[RawFrame, "Union[FloatArray, None, InputError]"]]:
     """Each frame with its motion, ``None`` or its ``InputError``, in order (a ``PipelineMotion`` runs ``pipelined``)."""
     if isinstance(source, PipelineMotion):
-        for frame, result in pipelined(source.session, ((frame, bgr, frame.stamp_ns, k) for frame, bgr, k in inputs)):
+        for frame, result in pipelined(source.session, ((frame, image, frame.stamp_ns, k) for frame, image, k in inputs)):
             yield frame, result.T_prev_curr if isinstance(result, MotionEstimate) else result
         return
-    for frame, bgr, k in inputs:
+    for frame, image, k in inputs:
         try:
-            yield frame, source.process(bgr, frame.stamp_ns, k)
+            yield frame, source.process(image, frame.stamp_ns, k)
         except InputError as exc:
             yield frame, exc
 

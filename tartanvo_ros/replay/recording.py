@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from msg_adapters import CameraModel, header_stamp_ns, image_to_bgr8, is_rectified_topic
+from msg_adapters import CameraModel, header_stamp_ns, image_to_mono8_or_bgr8, is_rectified_topic
 from msg_adapters.errors import MsgAdapterError
 from tartanvo_ros.replay.errors import NotEuRoCError, RecordingError, TopicError
 
@@ -84,13 +84,16 @@ class SkipCounter:
 
 @dataclass(frozen=True)
 class RawFrame:
-    """One camera frame as recorded: ``stamp_ns`` (header stamp), ``bgr`` (H, W, 3) uint8, its camera model.
+    """One camera frame as recorded: ``stamp_ns`` (header stamp), ``image``, its camera model.
+
+    ``image`` is uint8, (H, W) for a gray camera (mono8/mono16 messages, gray PNGs) and (H, W, 3) BGR otherwise
+    (``msg_adapters.image_to_mono8_or_bgr8``).
 
     ``rectified`` is True when the pixels are already rectified (``image_rect*`` topics).
     """
 
     stamp_ns: int
-    bgr: npt.NDArray[np.uint8]
+    image: npt.NDArray[np.uint8]
     camera: CameraModel
     rectified: bool
 
@@ -238,13 +241,13 @@ class BagRecording:
 def _decode_frame(msg: Any, bag_ns: int, camera: CameraModel, rectified: bool) -> Optional[RawFrame]:
     """A RawFrame of an Image message, or None if its pixels, size or stamp are unusable."""
     try:
-        bgr = image_to_bgr8(msg)
+        image = image_to_mono8_or_bgr8(msg)
         stamp_ns = header_stamp_ns(msg)
     except MsgAdapterError:
         return None
-    if bgr.shape[:2] != (camera.height, camera.width):
+    if image.shape[:2] != (camera.height, camera.width):
         return None
-    return RawFrame(stamp_ns if stamp_ns > 0 else bag_ns, np.ascontiguousarray(bgr), camera, rectified)
+    return RawFrame(stamp_ns if stamp_ns > 0 else bag_ns, np.ascontiguousarray(image), camera, rectified)
 
 
 def read_euroc_yaml(path: Path) -> dict[str, Any]:
@@ -373,24 +376,26 @@ class EuRoCRecording:
     def frames(self) -> Iterator[RawFrame]:
         """Frames of ``cam0`` in stamp order; missing or unreadable PNGs are skipped and counted."""
         for stamp_ns, png in self.images:
-            bgr = _png_bgr8(png)
-            if bgr is None:
+            image = _png_mono8_or_bgr8(png)
+            if image is None:
                 self.skipped.add("missing or unreadable png")
-            elif bgr.shape[:2] != (self.camera.height, self.camera.width):
+            elif image.shape[:2] != (self.camera.height, self.camera.width):
                 self.skipped.add("png of the wrong size")
             else:
-                yield RawFrame(stamp_ns, bgr, self.camera, False)
+                yield RawFrame(stamp_ns, image, self.camera, False)
 
 
-def _png_bgr8(path: Path) -> Optional[npt.NDArray[np.uint8]]:
-    """A PNG as (H, W, 3) uint8 BGR (16-bit keeps the high byte, as ``image_to_bgr8``); None if unreadable."""
+def _png_mono8_or_bgr8(path: Path) -> Optional[npt.NDArray[np.uint8]]:
+    """A PNG as uint8: (H, W) if gray (with or without alpha), else (H, W, 3) BGR (alpha dropped); 16-bit keeps
+    the high byte, as the message adapters. None if unreadable."""
     pixels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if pixels is None or pixels.dtype not in (np.uint8, np.uint16):
         return None
-    gray8 = (pixels.astype(np.uint16) >> 8).astype(np.uint8) if pixels.dtype == np.uint16 else pixels.astype(np.uint8)
-    if gray8.ndim == 2:
-        return np.asarray(cv2.cvtColor(gray8, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
-    return np.ascontiguousarray(gray8[:, :, :3])
+    if pixels.dtype == np.uint16:
+        pixels = (pixels >> 8).astype(np.uint8)
+    if pixels.ndim == 3:
+        pixels = pixels[:, :, 0] if pixels.shape[2] == 2 else pixels[:, :, :3]
+    return np.ascontiguousarray(pixels)
 
 
 def open_recording(path: Path) -> BagRecording | EuRoCRecording:
