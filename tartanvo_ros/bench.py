@@ -11,6 +11,9 @@ its peak RSS is its own. Cases:
   allocator (``runtime.keep_freed_memory``, as in the node; the plain case runs with the default allocator).
 - ``official-optimised-bf16``: the optimised path with the matching network under bf16 autocast
   (``precision="bf16"``), plus its deviation from fp32 on the first pair (same weights).
+- ``official-interleaved``: plain and optimised pairs alternated in one process (same weights and frames), so that a
+  drift of the machine's speed slows both alike; both run with the optimised path's allocator setting, so its
+  ratio leaves out the allocator's share (a conservative figure).
 - ``matching-only`` / ``pose-only``: the two stages of the published network alone (640x448).
 - ``default-pipeline``: the bundled default (DIS matcher + our pose network + the default epipolar
   refinement) through ``VOSession.process`` on rendered EuRoC-like 752x480 gray frames, pre/post-processing
@@ -92,6 +95,19 @@ def _time(fn: Callable[[int], Any], repeats: int, warmup: int, device: torch.dev
         if device.type == "cuda":
             torch.cuda.synchronize()
         out.append((time.perf_counter() - start) * 1e3)
+    return out
+
+
+def _time_interleaved(steps: Dict[str, Callable[[int], Any]], repeats: int, device: torch.device) -> Dict[str, List[float]]:
+    """Per-pair times (ms) of several steps run alternately, pair by pair, the order reversed every other pair (a
+    drift of the machine's speed then slows them alike); one warm-up pair each."""
+    names = list(steps)
+    for name in names:
+        steps[name](0)
+    out: Dict[str, List[float]] = {name: [] for name in names}
+    for i in range(1, repeats + 1):
+        for name in names if i % 2 else names[::-1]:
+            out[name].extend(_time(lambda _: steps[name](i), 1, 0, device))
     return out
 
 
@@ -184,6 +200,13 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             if name == "official-plain":
                 step = lambda i: model(frames[i], frames[i + 1], layer)  # noqa: E731
                 gflop = _count_gflop(lambda: step(0))
+            elif name == "official-interleaved":
+                plain_model = _official_model(device, plain=True)
+                both = _time_interleaved({"plain": lambda i: plain_model(frames[i], frames[i + 1], layer),
+                                          "optimised": _streaming_step(model, frames, layer, bf16=False)}, repeats, device)
+                gflop = _count_gflop(lambda: model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)) - _count_gflop(lambda: model.encode(frames[0]))
+                result["plain_ms_median"] = statistics.median(both["plain"])
+                result["ratio"] = result["plain_ms_median"] / statistics.median(both["optimised"])
             elif name in ("official-optimised", "official-optimised-bf16"):
                 step = _streaming_step(model, frames, layer, bf16=name.endswith("-bf16"))
                 gflop = _count_gflop(lambda: model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)) - _count_gflop(lambda: model.encode(frames[0]))
@@ -196,7 +219,7 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
                 flow = torch.rand(1, 2, 112, 160, device=device)
                 step = lambda i: model.pose_from_flow(flow, layer)  # noqa: E731
                 gflop = _count_gflop(lambda: step(0))
-            times = _time(step, repeats, warmup=1, device=device)
+            times = both["optimised"] if name == "official-interleaved" else _time(step, repeats, warmup=1, device=device)
             result["gflop_per_pair"] = gflop
         elif name.startswith("default-pipeline"):
             path = default_checkpoint_path()
@@ -238,6 +261,21 @@ def run_isolated(name: str, repeats: int, device: str, threads: int) -> Dict[str
     result = queue.get()
     proc.join()
     return result
+
+
+def run_rounds(cases: List[str], rounds: int, repeats: int, device: str, threads: int) -> List[List[Dict[str, Any]]]:
+    """``rounds`` passes over ``cases``, each case in its own process, the order reversed every other pass (so that
+    a drift of the machine's speed during a pass does not always favour the same case)."""
+    return [[run_isolated(c, repeats, device, threads) for c in (cases if i % 2 == 0 else cases[::-1])] for i in range(rounds)]
+
+
+def median_round(runs: List[Dict[str, Any]]) -> Dict[str, Any]:
+    """The run of one case whose median is the median over rounds (lower middle for an even count), with every
+    round's median under ``ms_median_rounds``."""
+    ordered = sorted(runs, key=lambda r: r["ms_median"])
+    chosen = dict(ordered[(len(ordered) - 1) // 2])
+    chosen["ms_median_rounds"] = [r["ms_median"] for r in runs]
+    return chosen
 
 
 def theoretical_peak_gflops(threads: int) -> float:
@@ -309,13 +347,18 @@ def main(argv: "List[str] | None" = None) -> int:
     parser.add_argument("--threads", type=int, default=0,
                         help="torch intra-op threads (0: all cores for the published network, the node's choice for the default pipeline)")
     parser.add_argument("--peak-gflops", type=float, default=None, help="theoretical fp32 peak, GFLOP/s (default: from /proc/cpuinfo)")
+    parser.add_argument("--rounds", type=int, default=1,
+                        help="passes over the cases (order reversed every other pass); the table shows the median pass per case")
     parser.add_argument("--node", action="store_true", help="also measure the node end to end over DDS")
     parser.add_argument("--json", help="also write all results to this JSON file")
     args = parser.parse_args(argv)
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         print("--device cuda requested but torch reports no CUDA device", file=sys.stderr)
         return 2
-    results = [run_isolated(c, args.repeats, args.device, args.threads) for c in args.cases]
+    if args.rounds < 1:
+        parser.error("--rounds must be >= 1")
+    passes = run_rounds(args.cases, args.rounds, args.repeats, args.device, args.threads)
+    results = [median_round([r for p in passes for r in p if r["case"] == c]) for c in args.cases]
     peak_threads = args.threads or os.cpu_count() or 1
     peak = args.peak_gflops or theoretical_peak_gflops(peak_threads)
     gemm = measured_gemm_gflops(peak_threads)
@@ -324,8 +367,16 @@ def main(argv: "List[str] | None" = None) -> int:
     print(format_table(results, peak, gemm))
     by = {r["case"]: r for r in results}
     if "official-plain" in by and "official-optimised" in by:
-        ratio = by["official-plain"]["ms_median"] / by["official-optimised"]["ms_median"]
-        print(f"official architecture, streaming: plain/optimised = {ratio:.2f}x")
+        ratios = [next(r for r in p if r["case"] == "official-plain")["ms_median"]
+                  / next(r for r in p if r["case"] == "official-optimised")["ms_median"] for p in passes]
+        per_pass = ", ".join(f"{x:.2f}x" for x in ratios)
+        print(f"official architecture, streaming: plain/optimised = {statistics.median(ratios):.2f}x"
+              + (f" (median of the passes' ratios: {per_pass})" if len(ratios) > 1 else ""))
+    if "official-interleaved" in by:
+        ratios = [next(r for r in p if r["case"] == "official-interleaved")["ratio"] for p in passes]
+        print(f"official architecture, plain and optimised pairs alternated in one process (both with the optimised path's "
+              f"allocator setting, so the allocator's gain is not counted): plain/optimised = {statistics.median(ratios):.2f}x"
+              + (f" (passes: {', '.join(f'{x:.2f}x' for x in ratios)})" if len(ratios) > 1 else ""))
     if "official-optimised-bf16" in by:
         d = by["official-optimised-bf16"]["deviation_from_fp32"]
         print(f"bf16 against fp32 (same random weights, bench pair 0-1): flow EPE median {d['epe_px_median']:.3f} px, "
@@ -351,7 +402,8 @@ def main(argv: "List[str] | None" = None) -> int:
         )
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"machine": machine_description(), "peak_gflops": peak, "gemm_gflops": gemm, "results": results, "node": node_result}, fh, indent=1)
+            json.dump({"machine": machine_description(), "peak_gflops": peak, "gemm_gflops": gemm, "results": results,
+                       "passes": passes, "node": node_result}, fh, indent=1)
     return 0
 
 
