@@ -7,6 +7,8 @@
     checkpoint: ""
     # Matching stage: '' = the checkpoint's own, 'network' (PWC-Net) or 'dis' (OpenCV DIS)
     matcher: ""
+    # DIS preset with the DIS matcher: '' = the checkpoint's, or one of ultrafast, fast, medium, balanced, balanced-sparse ('balanced-sparse': ~25 % less matching time for a measured accuracy cost, README)
+    dis_preset: ""
     # Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar Gauss-Newton on the same flow) or 'essential' (classical RANSAC essential matrix on the same flow)
     motion: "refined"
     # Arithmetic of the matching network: 'fp32' or 'bf16' (PWC-Net only; fast with AMX / AVX512-BF16 or CUDA; deviation from fp32 measured in the README)

@@ -25,6 +25,7 @@ import torch.nn as nn
 
 from .errors import CheckpointError
 from .network import FLOW_NORM, POSE_STD, DISMatcher, VONet
+from .network.matching import DIS_PRESETS
 
 FORMAT_NAME = "tartanvo_ros.checkpoint"
 FORMAT_VERSION = 1
@@ -143,12 +144,15 @@ def read_checkpoint(path: PathLike) -> "tuple[ModelMetadata, Dict[str, torch.Ten
     return ModelMetadata(), _strip_prefix(raw)
 
 
-def load_checkpoint(path: PathLike, device: Union[str, torch.device] = "cpu", matcher: Optional[str] = None) -> VONet:
+def load_checkpoint(
+    path: PathLike, device: Union[str, torch.device] = "cpu", matcher: Optional[str] = None, dis_preset: Optional[str] = None
+) -> VONet:
     """The two-stage model of a checkpoint, in eval mode on ``device``.
 
     ``matcher`` overrides the matching stage: ``"dis"`` runs OpenCV DIS in front of the file's pose
     network (the file's PWC-Net weights, if any, are still checked but not used); ``"network"``
-    requires PWC-Net weights in the file. The model carries its ``ModelMetadata`` as ``model.metadata``.
+    requires PWC-Net weights in the file. ``dis_preset`` overrides the DIS preset of the file's metadata
+    (a DIS matcher only). The model carries its ``ModelMetadata`` as ``model.metadata``.
     """
     meta, state = read_checkpoint(path)
     model = build_model(meta)
@@ -161,6 +165,14 @@ def load_checkpoint(path: PathLike, device: Union[str, torch.device] = "cpu", ma
             raise CheckpointError(f"{path} has no matching-network weights (matcher={meta.matcher!r}); use matcher='dis'")
         meta = ModelMetadata(**{**asdict(meta), "matcher": matcher})
         model.flowNet = DISMatcher(meta.dis_preset)
+    if dis_preset is not None:
+        if meta.matcher != "dis":
+            raise CheckpointError(f"dis_preset applies to the DIS matcher; {path} runs matcher={meta.matcher!r} (use matcher='dis')")
+        if dis_preset not in DIS_PRESETS:
+            raise CheckpointError(f"dis_preset must be one of {sorted(DIS_PRESETS)}, got {dis_preset!r}")
+        if dis_preset != meta.dis_preset:
+            meta = ModelMetadata(**{**asdict(meta), "dis_preset": dis_preset})
+            model.flowNet = DISMatcher(dis_preset)
     model.metadata = meta  # type: ignore[assignment]
     return model.to(device).eval()
 

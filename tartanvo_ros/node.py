@@ -94,7 +94,7 @@ def load_model(config: NodeConfig) -> Any:
     if not config.checkpoint and not default_checkpoint_path().exists():
         raise StartupError(f"the bundled default model is missing: {path}; pass -p checkpoint:=<file>")
     try:
-        return load_checkpoint(path, device=config.device, matcher=config.matcher), path
+        return load_checkpoint(path, device=config.device, matcher=config.matcher, dis_preset=config.dis_preset), path
     except TartanVOError as exc:
         raise StartupError(f"cannot load checkpoint {path}: {exc}") from exc
 

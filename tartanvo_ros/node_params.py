@@ -16,6 +16,7 @@ import numpy.typing as npt
 
 from .errors import TartanVOError
 from .geometry import make_transform, matrix_from_quat_xyzw
+from .network.matching import DIS_PRESETS
 
 FloatArray = npt.NDArray[np.float64]
 ParamValue = Union[bool, int, float, str, Sequence[float]]
@@ -45,6 +46,9 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("checkpoint", "", "Model file; empty = the bundled default model (the node exits if it is missing)"),
     ParamSpec("matcher", "", "Matching stage: '' = the checkpoint's own, 'network' (PWC-Net) or 'dis' (OpenCV DIS)",
               choices=("", "network", "dis")),
+    ParamSpec("dis_preset", "", "DIS preset with the DIS matcher: '' = the checkpoint's, or one of " + ", ".join(DIS_PRESETS)
+              + " ('balanced-sparse': ~25 % less matching time for a measured accuracy cost, README)",
+              choices=("",) + tuple(DIS_PRESETS)),
     ParamSpec("motion", "refined", "Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar "
               "Gauss-Newton on the same flow) or 'essential' (classical RANSAC essential matrix on the same flow)",
               choices=("network", "refined", "essential")),
@@ -113,6 +117,7 @@ class NodeConfig:
 
     checkpoint: str
     matcher: Optional[str]
+    dis_preset: Optional[str]
     motion: str
     precision: str
     device: str
@@ -234,6 +239,7 @@ def config_from_values(values: Mapping[str, ParamValue]) -> NodeConfig:
     return NodeConfig(
         checkpoint=str(merged["checkpoint"]),
         matcher=str(merged["matcher"]) or None,
+        dis_preset=str(merged["dis_preset"]) or None,
         motion=str(merged["motion"]),
         precision=str(merged["precision"]),
         device=device,

@@ -345,8 +345,8 @@ StageResult = Union[MotionEstimate, None, InputError]
 def recommended_matching_workers(model: VONet, cpu_count: Optional[int] = None) -> int:
     """Threads computing flows at once in ``pipelined``: one per core (at most ``MAX_DIS_WORKERS``) with DIS, else 1.
 
-    DIS runs single-threaded per pair best when pairs run in parallel (set ``cv2.setNumThreads(1)``); a matching
-    network already uses every core through torch.
+    DIS pairs are independent once admitted, and each thread has its own ``cv2.DISOpticalFlow``; a matching
+    network already uses every core through torch, so it gets one.
     """
     if not isinstance(model.flowNet, DISMatcher):
         return 1

@@ -60,6 +60,21 @@ def test_matcher_override_to_dis(official_file):
     assert model.metadata.matcher == "dis"
 
 
+def test_dis_preset_override(official_file, tmp_path):
+    meta = ModelMetadata(matcher="dis", pose_width=0.25, dis_preset="balanced")
+    path = tmp_path / "ours.pt"
+    save_checkpoint(build_model(meta), meta, path)
+    model = load_checkpoint(path, dis_preset="balanced-sparse")
+    assert model.flowNet.preset == "balanced-sparse" and model.metadata.dis_preset == "balanced-sparse"
+    assert load_checkpoint(path).flowNet.preset == "balanced"
+    assert load_checkpoint(official_file, matcher="dis", dis_preset="fast").flowNet.preset == "fast"
+    for preset in ("fast", "medium"):  # "medium" is also the network file's (unused) metadata default
+        with pytest.raises(CheckpointError, match="dis_preset applies to the DIS matcher"):
+            load_checkpoint(official_file, dis_preset=preset)
+    with pytest.raises(CheckpointError, match="dis_preset must be one of"):
+        load_checkpoint(path, dis_preset="turbo")
+
+
 def _save_modified(tmp_path, state, name):
     path = tmp_path / name
     torch.save(state, path)

@@ -126,3 +126,14 @@ def test_live_mode_reports_a_node_that_cannot_start(recordings, tmp_path, monkey
     err = capsys.readouterr().err.strip()
     assert err.startswith("tartanvo-replay: error: tartanvo_node exited with code 1") and "cannot load checkpoint" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_dis_preset_reaches_the_offline_model_and_the_live_node(recordings, random_checkpoint, tmp_path):
+    from tartanvo_ros.replay.live import LiveConfig, node_command
+
+    out = tmp_path / "sparse"
+    assert _run([str(recordings["mcap"]), "--out", str(out), "--checkpoint", str(random_checkpoint), "--gt-offset", *OFFSET,
+                 "--max-frames", "4", "--dis-preset", "balanced-sparse"]) == 0
+    assert "matcher dis balanced-sparse" in json.loads((out / "metrics.json").read_text())["run"]["checkpoint"]
+    command = node_command(LiveConfig(random_checkpoint, dis_preset="balanced-sparse"))
+    assert "dis_preset:='balanced-sparse'" in command

@@ -23,6 +23,8 @@ DIS_PRESETS: Dict[str, Tuple[int, Dict[str, int]]] = {
     # OpenCV's fast preset (8 px patches, stride 4, 16 gradient-descent and 5 variational-refinement iterations)
     # run down to medium's finest scale (1/2 resolution): medium's held-out accuracy in ~2/3 of its time (README).
     "balanced": (cv2.DISOPTICAL_FLOW_PRESET_FAST, {"FinestScale": 1}),
+    # balanced with patches every 6 px instead of 4: ~25 % less DIS time for a measured accuracy cost (README).
+    "balanced-sparse": (cv2.DISOPTICAL_FLOW_PRESET_FAST, {"FinestScale": 1, "PatchStride": 6}),
 }
 """DIS presets by name: an OpenCV preset and the parameters set on top of it (``set<Name>(value)``)."""
 

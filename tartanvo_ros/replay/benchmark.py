@@ -1,6 +1,6 @@
 """Offline replay speed (a benchmark, not a test): a 30 s EuRoC-like recording, 600 frames of 752x480.
 
-``python -m tartanvo_ros.replay.benchmark [--checkpoint FILE] [--frames 600] [--distinct 20] [--threads 0]``
+``python -m tartanvo_ros.replay.benchmark [--checkpoint FILE] [--dis-preset NAME] [--frames 600] [--distinct 20] [--threads 0]``
 
 Renders ``distinct`` consecutive frames with the synthetic renderer and plays them forwards and backwards
 (0, 1, ..., n-1, n-2, ..., 0, 1, ...: the camera flies back and forth, no jumps; new stamps, 20 Hz) into a EuRoC
@@ -13,7 +13,7 @@ ASL folder of ``frames`` images (rendering all 600 would take as long as replayi
 - ``replay_total_s``: the whole ``replay()`` call: opening, model load excluded, loop, results written.
 
 Without ``--checkpoint`` the bundled model is used if installed, else a random-weight model of the
-bundled architecture (DIS matcher, half-width pose network): timing does not depend on weight values.
+bundled architecture (DIS matcher, quarter-width pose network): timing does not depend on weight values.
 Prints one JSON object.
 """
 from __future__ import annotations
@@ -29,6 +29,8 @@ from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
+
+from tartanvo_ros.network.matching import DIS_PRESETS
 
 
 def make_recording(folder: Path, frames: int, distinct: int, seed: int = 0) -> Path:
@@ -49,16 +51,17 @@ def make_recording(folder: Path, frames: int, distinct: int, seed: int = 0) -> P
     return folder
 
 
-def _model(checkpoint: Optional[Path]) -> tuple[Any, str]:
+def _model(checkpoint: Optional[Path], dis_preset: Optional[str]) -> tuple[Any, str]:
     from tartanvo_ros.checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 
     path = checkpoint or default_checkpoint_path()
     if path.exists():
-        return load_checkpoint(path), str(path)
-    meta = ModelMetadata(matcher="dis", pose_width=0.5, trained_on="random init (benchmark)")
+        model = load_checkpoint(path, dis_preset=dis_preset)
+        return model, f"{path} (DIS {model.metadata.dis_preset})" if model.metadata.matcher == "dis" else str(path)
+    meta = ModelMetadata(matcher="dis", pose_width=0.25, trained_on="random init (benchmark)", dis_preset=dis_preset or "balanced")
     model = build_model(meta)
     setattr(model, "metadata", meta)  # as load_checkpoint does
-    return model.eval(), "random weights, DIS matcher, pose_width 0.5 (bundled model not installed)"
+    return model.eval(), "random weights, DIS matcher, pose_width 0.25 (bundled model not installed)"
 
 
 class _NoMotion:
@@ -68,7 +71,7 @@ class _NoMotion:
         return None
 
 
-def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int) -> dict[str, Any]:
+def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, dis_preset: Optional[str] = None) -> dict[str, Any]:
     """Build the recording in a temp folder, time the stages, return the numbers."""
     import torch
 
@@ -84,7 +87,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int) ->
             start = time.perf_counter()
             run_offline(recording.frames(), _NoMotion())
             read_rectify_s = time.perf_counter() - start
-        model, model_desc = _model(checkpoint)
+        model, model_desc = _model(checkpoint, dis_preset)
         threads = threads or recommended_torch_threads(model)
         torch.set_num_threads(threads)
         keep_freed_memory()  # as tartanvo-replay does
@@ -112,11 +115,12 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int) ->
 def main(argv: Optional[list[str]] = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", type=Path)
+    p.add_argument("--dis-preset", choices=sorted(DIS_PRESETS), help="DIS preset (default: the checkpoint's)")
     p.add_argument("--frames", type=int, default=600)
     p.add_argument("--distinct", type=int, default=20)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: automatic, as the node and the CLI)")
     args = p.parse_args(argv)
-    print(json.dumps(run(args.checkpoint, args.frames, args.distinct, args.threads), indent=2))
+    print(json.dumps(run(args.checkpoint, args.frames, args.distinct, args.threads, args.dis_preset), indent=2))
     return 0
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from tartanvo_ros.errors import TartanVOError
+from tartanvo_ros.network.matching import DIS_PRESETS
 from tartanvo_ros.pipeline import MOTION_SOURCES, PRECISIONS, PipelineConfig
 from tartanvo_ros.evaluation.report import MIN_POSES, Result
 from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
@@ -100,6 +101,8 @@ def replay_parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="images already rectified? auto: from the topic name (image_rect*)")
     p.add_argument("--checkpoint", type=Path, help="model file, official or ours (default: the bundled model)")
     p.add_argument("--matcher", choices=("network", "dis"), help="matching stage (default: the checkpoint's)")
+    p.add_argument("--dis-preset", choices=sorted(DIS_PRESETS),
+                   help="DIS preset with the DIS matcher (default: the checkpoint's; see README 'Speed' for balanced-sparse)")
     p.add_argument("--motion", choices=MOTION_SOURCES, default=PipelineConfig.motion,
                    help="pose source (default: the node's default, 'refined'): the network alone, network + epipolar "
                         "refinement, or the essential-matrix baseline")
@@ -155,7 +158,8 @@ def _make_runner(args: argparse.Namespace) -> tuple[Runner, dict[str, Any], str]
 
         if args.scale_m != 1.0 or args.device != "cpu" or args.precision != "fp32":
             raise ReplayError("--live runs the node with unit steps on the CPU in fp32: --scale-m 1, --device cpu, --precision fp32")
-        config = LiveConfig(Path(checkpoint).resolve(), args.matcher or "", args.motion, args.threads, args.rate)
+        config = LiveConfig(Path(checkpoint).resolve(), args.matcher or "", args.dis_preset or "", args.motion, args.threads,
+                            args.rate)
         details = {"mode": f"live (tartanvo_node, {'lockstep' if args.rate <= 0 else f'rate x{args.rate:g}'})"}
 
         def live(frames: Any, max_frames: Optional[int], progress: Any) -> Any:
@@ -195,13 +199,14 @@ def _offline_runner(args: argparse.Namespace, checkpoint: Path, details: dict[st
     from tartanvo_ros.replay.offline import PipelineMotion, run_offline
     from tartanvo_ros.runtime import keep_freed_memory
 
-    model = load_checkpoint(checkpoint, device=args.device, matcher=args.matcher)
+    model = load_checkpoint(checkpoint, device=args.device, matcher=args.matcher, dis_preset=args.dis_preset)
     torch.set_num_threads(args.threads or recommended_torch_threads(model))
     keep_freed_memory()
     config = PipelineConfig(device=args.device, motion=args.motion, precision=args.precision)
     VOSession(model, config)  # checks the options against the model (e.g. bf16 needs a matching network) before reading
     meta: ModelMetadata = getattr(model, "metadata")
-    details["checkpoint"] = f"{checkpoint} (matcher {meta.matcher}, trained on {meta.trained_on})"
+    matcher = f"dis {meta.dis_preset}" if meta.matcher == "dis" else meta.matcher
+    details["checkpoint"] = f"{checkpoint} (matcher {matcher}, trained on {meta.trained_on})"
 
     def run(frames: Any, max_frames: Optional[int], progress: Any) -> Any:
         source = PipelineMotion(VOSession(model, config))  # a fresh session per recording

@@ -46,10 +46,12 @@ DIAGNOSTICS_PERIOD_S = 0.05
 
 @dataclass(frozen=True)
 class LiveConfig:
-    """How the node is started and paced: checkpoint, matcher ('' = the file's), motion source, threads, rate, timeouts (s)."""
+    """How the node is started and paced: checkpoint, matcher and DIS preset ('' = the file's), motion source,
+    threads, rate, timeouts (s)."""
 
     checkpoint: Path
     matcher: str = ""
+    dis_preset: str = ""
     motion: str = "refined"
     num_threads: int = 1
     rate: float = 0.0
@@ -62,6 +64,7 @@ def node_command(config: LiveConfig) -> list[str]:
     strings = {
         "checkpoint": str(config.checkpoint),
         "matcher": config.matcher,
+        "dis_preset": config.dis_preset,
         "motion": config.motion,
         "qos_reliability": "reliable",
         "rectified_input": "true",
