@@ -226,6 +226,39 @@ def test_pipelined_reraises_an_unexpected_error_of_the_matching_stage(random_mod
         next(results)
 
 
+class _FailingDIS(DISMatcher):
+    """DIS whose third pair raises (a matcher bug, not a bad input)."""
+
+    def __init__(self) -> None:
+        super().__init__("balanced")
+        self.calls = 0
+
+    def decode(self, feats1, feats2):
+        self.calls += 1
+        if self.calls == 3:
+            raise RuntimeError("matcher exploded")
+        return super().decode(feats1, feats2)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_pipelined_reraises_an_unexpected_error_of_a_flow_worker_in_order(random_model, workers):
+    import copy
+
+    from tartanvo_ros.pipeline import MotionEstimate, pipelined
+
+    model = build_model(ModelMetadata(matcher="dis", pose_width=0.25))
+    model.flowPoseNet.load_state_dict(random_model.flowPoseNet.state_dict())
+    model.flowNet = _FailingDIS()
+    model.metadata = copy.copy(random_model.metadata)
+    base = textured(5)
+    frames = [(i, np.ascontiguousarray(np.roll(base, 2 * i, axis=1)), i * 50_000_000, K752) for i in range(6)]
+    results = pipelined(VOSession(model), frames, workers=workers)
+    assert next(results) == (0, None)
+    assert [isinstance(next(results)[1], MotionEstimate) for _ in range(2)] == [True, True]
+    with pytest.raises(RuntimeError, match="matcher exploded"):
+        next(results)
+
+
 def test_recommended_threads_follow_the_matcher(random_model):
     from tartanvo_ros.checkpoint import build_model
     from tartanvo_ros.pipeline import recommended_torch_threads
