@@ -11,9 +11,9 @@ its peak RSS is its own. Cases:
   allocator (``runtime.keep_freed_memory``, as in the node; the plain case runs with the default allocator).
 - ``official-optimised-bf16``: the optimised path with the matching network under bf16 autocast
   (``precision="bf16"``), plus its deviation from fp32 on the first pair (same weights).
-- ``official-interleaved``: plain and optimised pairs alternated in one process (same weights and frames), so that a
-  drift of the machine's speed slows both alike; both run with the optimised path's allocator setting, so its
-  ratio leaves out the allocator's share (a conservative figure).
+- ``official-lockstep``: ``official-plain`` and ``official-optimised`` in two processes (same weights and frames,
+  each with its own allocator setting), timed pair by pair in turn, so that a drift of the machine's speed slows
+  both alike: the robust plain/optimised ratio (its table row is the optimised side).
 - ``matching-only`` / ``pose-only``: the two stages of the published network alone (640x448).
 - ``default-pipeline``: the bundled default (DIS matcher + our pose network + the default epipolar
   refinement) through ``VOSession.process`` on rendered EuRoC-like 752x480 gray frames, pre/post-processing
@@ -98,19 +98,6 @@ def _time(fn: Callable[[int], Any], repeats: int, warmup: int, device: torch.dev
     return out
 
 
-def _time_interleaved(steps: Dict[str, Callable[[int], Any]], repeats: int, device: torch.device) -> Dict[str, List[float]]:
-    """Per-pair times (ms) of several steps run alternately, pair by pair, the order reversed every other pair (a
-    drift of the machine's speed then slows them alike); one warm-up pair each."""
-    names = list(steps)
-    for name in names:
-        steps[name](0)
-    out: Dict[str, List[float]] = {name: [] for name in names}
-    for i in range(1, repeats + 1):
-        for name in names if i % 2 else names[::-1]:
-            out[name].extend(_time(lambda _: steps[name](i), 1, 0, device))
-    return out
-
-
 def _official_model(device: torch.device, plain: bool) -> VONet:
     """The published architecture with He-normal weights and U(-0.05, 0.05) biases (the scheme of the reference's
     golden vectors: activations and flows of realistic size, which the bf16 deviation depends on; timing does not)."""
@@ -182,44 +169,99 @@ def _time_pipelined(session: VOSession, frames: List[np.ndarray], k: Intrinsics)
     return [(b - a) * 1e3 for a, b in zip(stamps[1:], stamps[2:])]
 
 
+def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Callable[[int], Any], float, Dict[str, Any]]":
+    """The per-pair step of an official-architecture case, its GFLOP per pair and extra results (bf16 deviation)."""
+    frames = [_tensor(f, device) for f in _frames(repeats + 3, 448, 640)]
+    layer = torch.rand(1, 2, 112, 160, device=device)
+    model = _official_model(device, plain=(name == "official-plain"))
+    extra: Dict[str, Any] = {}
+    if name == "official-plain":
+        step: Callable[[int], Any] = lambda i: model(frames[i], frames[i + 1], layer)  # noqa: E731
+        gflop = _count_gflop(lambda: step(0))
+    elif name in ("official-optimised", "official-optimised-bf16"):
+        step = _streaming_step(model, frames, layer, bf16=name.endswith("-bf16"))
+        gflop = _count_gflop(lambda: model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)) - _count_gflop(lambda: model.encode(frames[0]))
+        if name.endswith("-bf16"):
+            extra["deviation_from_fp32"] = _bf16_deviation(model, frames, layer, step)
+    elif name == "matching-only":
+        step = lambda i: model.flowNet(frames[i], frames[i + 1])  # noqa: E731
+        gflop = _count_gflop(lambda: step(0))
+    elif name == "pose-only":
+        flow = torch.rand(1, 2, 112, 160, device=device)
+        step = lambda i: model.pose_from_flow(flow, layer)  # noqa: E731
+        gflop = _count_gflop(lambda: step(0))
+    else:
+        raise ValueError(f"unknown case {name!r}")
+    return step, gflop, extra
+
+
+def _setup_process(name: str, threads: int) -> None:
+    """Threads and allocator of a case's process: our paths run with the node's allocator setting, the plain port not."""
+    torch.set_num_threads(threads or os.cpu_count() or 1)
+    if name != "official-plain":
+        keep_freed_memory()
+
+
+def _lockstep_worker(name: str, repeats: int, device_name: str, threads: int, conn: Any) -> None:
+    """One side of ``official-lockstep``: set up ``name``, warm up, then time pair ``i`` each time the parent sends it."""
+    _setup_process(name, threads)
+    device = torch.device(device_name)
+    with torch.inference_mode():
+        step, gflop, _ = _official_step(name, repeats, device)
+        step(0)
+        conn.send(gflop)
+        while (i := conn.recv()) is not None:
+            conn.send(_time(lambda _: step(i), 1, 0, device)[0])
+    conn.send(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+
+
+def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]:
+    """``official-lockstep``: the plain port and the optimised path in two processes (each with its own allocator
+    setting), timed pair by pair in turn, the order reversed every other pair, one running while the other waits:
+    a drift of the machine's speed then slows both alike."""
+    ctx = mp.get_context("spawn")
+    names = ("official-plain", "official-optimised")
+    pipes, procs, gflop = {}, {}, {}
+    for name in names:
+        parent, child = ctx.Pipe()
+        procs[name] = ctx.Process(target=_lockstep_worker, args=(name, repeats, device_name, threads, child))
+        procs[name].start()
+        pipes[name] = parent
+    for name in names:
+        gflop[name] = pipes[name].recv()
+    times: Dict[str, List[float]] = {name: [] for name in names}
+    for i in range(1, repeats + 1):
+        for name in names if i % 2 else names[::-1]:
+            pipes[name].send(i)
+            times[name].append(pipes[name].recv())
+    rss = {}
+    for name in names:
+        pipes[name].send(None)
+        rss[name] = pipes[name].recv()
+        procs[name].join()
+    plain, optimised = times["official-plain"], times["official-optimised"]
+    return {
+        "case": "official-lockstep", "device": device_name, "threads": threads or os.cpu_count() or 1,
+        "ms": optimised, "ms_median": statistics.median(optimised), "ms_p90": float(np.percentile(optimised, 90)),
+        "fps": 1e3 / statistics.median(optimised), "peak_rss_mb": rss["official-optimised"],
+        "gflop_per_pair": gflop["official-optimised"], "plain_ms": plain, "plain_ms_median": statistics.median(plain),
+        "ratio": statistics.median(plain) / statistics.median(optimised),
+    }
+
+
 def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[str, Any]:
     """Time one case in this process; returns its statistics (ms per pair, FLOPs, peak RSS).
 
     ``threads`` 0: all cores for the published architecture, ``recommended_torch_threads`` for the default pipeline.
     """
-    torch.set_num_threads(threads or os.cpu_count() or 1)
-    if name != "official-plain":  # our paths run with the allocator setting of the node and the replay CLI
-        keep_freed_memory()
+    _setup_process(name, threads)
     device = torch.device(device_name)
     result: Dict[str, Any] = {"case": name, "device": device_name, "threads": torch.get_num_threads()}
     with torch.inference_mode():
         if name.startswith("official") or name in ("matching-only", "pose-only"):
-            frames = [_tensor(f, device) for f in _frames(repeats + 3, 448, 640)]
-            layer = torch.rand(1, 2, 112, 160, device=device)
-            model = _official_model(device, plain=(name == "official-plain"))
-            if name == "official-plain":
-                step = lambda i: model(frames[i], frames[i + 1], layer)  # noqa: E731
-                gflop = _count_gflop(lambda: step(0))
-            elif name == "official-interleaved":
-                plain_model = _official_model(device, plain=True)
-                both = _time_interleaved({"plain": lambda i: plain_model(frames[i], frames[i + 1], layer),
-                                          "optimised": _streaming_step(model, frames, layer, bf16=False)}, repeats, device)
-                gflop = _count_gflop(lambda: model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)) - _count_gflop(lambda: model.encode(frames[0]))
-                result["plain_ms_median"] = statistics.median(both["plain"])
-                result["ratio"] = result["plain_ms_median"] / statistics.median(both["optimised"])
-            elif name in ("official-optimised", "official-optimised-bf16"):
-                step = _streaming_step(model, frames, layer, bf16=name.endswith("-bf16"))
-                gflop = _count_gflop(lambda: model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)) - _count_gflop(lambda: model.encode(frames[0]))
-                if name.endswith("-bf16"):
-                    result["deviation_from_fp32"] = _bf16_deviation(model, frames, layer, step)
-            elif name == "matching-only":
-                step = lambda i: model.flowNet(frames[i], frames[i + 1])  # noqa: E731
-                gflop = _count_gflop(lambda: step(0))
-            else:
-                flow = torch.rand(1, 2, 112, 160, device=device)
-                step = lambda i: model.pose_from_flow(flow, layer)  # noqa: E731
-                gflop = _count_gflop(lambda: step(0))
-            times = both["optimised"] if name == "official-interleaved" else _time(step, repeats, warmup=1, device=device)
+            step, gflop, extra = _official_step(name, repeats, device)
+            result.update(extra)
+            times = _time(step, repeats, warmup=1, device=device)
             result["gflop_per_pair"] = gflop
         elif name.startswith("default-pipeline"):
             path = default_checkpoint_path()
@@ -253,7 +295,9 @@ def _worker(args: "tuple[str, int, str, int]", queue: "mp.Queue[Dict[str, Any]]"
 
 
 def run_isolated(name: str, repeats: int, device: str, threads: int) -> Dict[str, Any]:
-    """Run one case in a fresh process (so peak RSS is per case)."""
+    """Run one case in a fresh process (so peak RSS is per case; ``official-lockstep`` runs two)."""
+    if name == "official-lockstep":
+        return run_lockstep(repeats, device, threads)
     ctx = mp.get_context("spawn")
     queue: "mp.Queue[Dict[str, Any]]" = ctx.Queue()
     proc = ctx.Process(target=_worker, args=((name, repeats, device, threads), queue))
@@ -372,11 +416,12 @@ def main(argv: "List[str] | None" = None) -> int:
         per_pass = ", ".join(f"{x:.2f}x" for x in ratios)
         print(f"official architecture, streaming: plain/optimised = {statistics.median(ratios):.2f}x"
               + (f" (median of the passes' ratios: {per_pass})" if len(ratios) > 1 else ""))
-    if "official-interleaved" in by:
-        ratios = [next(r for r in p if r["case"] == "official-interleaved")["ratio"] for p in passes]
-        print(f"official architecture, plain and optimised pairs alternated in one process (both with the optimised path's "
-              f"allocator setting, so the allocator's gain is not counted): plain/optimised = {statistics.median(ratios):.2f}x"
-              + (f" (passes: {', '.join(f'{x:.2f}x' for x in ratios)})" if len(ratios) > 1 else ""))
+    if "official-lockstep" in by:
+        ratios = [next(r for r in p if r["case"] == "official-lockstep")["ratio"] for p in passes]
+        lock = by["official-lockstep"]
+        print(f"official architecture in lockstep (plain port and optimised path in two processes, timed pair by pair in "
+              f"turn): plain {lock['plain_ms_median']:.1f} ms / optimised {lock['ms_median']:.1f} ms = {statistics.median(ratios):.2f}x"
+              + (f" (median of the passes: {', '.join(f'{x:.2f}x' for x in ratios)})" if len(ratios) > 1 else ""))
     if "official-optimised-bf16" in by:
         d = by["official-optimised-bf16"]["deviation_from_fp32"]
         print(f"bf16 against fp32 (same random weights, bench pair 0-1): flow EPE median {d['epe_px_median']:.3f} px, "
