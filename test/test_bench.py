@@ -20,3 +20,11 @@ def test_the_table_takes_the_median_pass_with_all_pass_medians(medians: list, ch
     out = bench.median_round(runs)
     assert out["ms_median"] == chosen and out["ms_p90"] == chosen + 1
     assert out["ms_median_rounds"] == medians
+
+
+def test_lockstep_times_both_sides_in_turn_and_returns_a_table_row() -> None:
+    """Two real processes (the published architecture, random weights): the protocol ends and every pair is timed."""
+    row = bench.run_isolated("official-lockstep", 2, "cpu", 2)
+    assert row["case"] == "official-lockstep" and len(row["ms"]) == len(row["plain_ms"]) == 2
+    assert row["ratio"] == pytest.approx(row["plain_ms_median"] / row["ms_median"])
+    assert row["gflop_per_pair"] > 100 and row["peak_rss_mb"] > 0
