@@ -467,3 +467,18 @@ def test_path_is_published_and_bounded(make_graph, frames):
     assert [len(p.poses) for p in paths[:3]] == [1, 2, 2]
     assert all(p.header.frame_id == "odom" for p in paths)
     assert stamp_of(paths[2].poses[-1]) == T0_NS + 3 * DT_NS
+
+
+def test_mono8_frames_give_the_odometry_of_their_bgr8_replicas(make_graph, frames):
+    """A gray camera's mono8 images go through the node one-channel; the result is that of the same pixels as bgr8."""
+    gray = [np.ascontiguousarray(f[:, :, 0]) for f in frames[:4]]
+    gray_bgr = [np.repeat(g[:, :, None], 3, axis=2) for g in gray]
+    poses = []
+    for images, encoding in ((gray, "mono8"), (gray_bgr, "bgr8")):
+        g = make_graph()
+        run_frames(g, images, encoding=encoding)
+        odom = wait_odom(g, 3)
+        poses.append([(m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z,
+                       m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z,
+                       m.pose.pose.orientation.w) for m in odom])
+    assert poses[0] == poses[1]
