@@ -68,12 +68,15 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
         10,
     )
     node_inference: List[float] = []  # the node's own inference_ms_mean (last 50 frames) from /diagnostics
+    camera_models: List[int] = [0]  # the node's camera_model_builds, from /diagnostics
 
     def on_diagnostics(msg: Any) -> None:
         for status in msg.status:
             for kv in status.values:
                 if kv.key == "inference_ms_mean" and float(kv.value) > 0:
                     node_inference.append(float(kv.value))
+                elif kv.key == "camera_model_builds":
+                    camera_models[0] = int(kv.value)
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     image_pub = node.create_publisher(Image, "/bench/image", qos_profile_sensor_data)
@@ -88,6 +91,13 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
             if node_proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"node did not come up: {node_proc.stderr.read().decode()[-2000:] if node_proc.stderr else ''}")
             executor.spin_once(timeout_sec=0.05)
+        # CameraInfo and Image travel on different topics: let the node take the first CameraInfo before the
+        # first image, else that image is dropped (no intrinsics yet) and the stream starts one frame late.
+        while camera_models[0] == 0:
+            if node_proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("node did not take the CameraInfo")
+            info_pub.publish(info)
+            executor.spin_once(timeout_sec=0.1)
         period = 1.0 / rate_hz
         for i, img in enumerate(gray):
             stamp_ns = 1_000_000_000 + i * int(period * 1e9)
