@@ -273,7 +273,8 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
                 result["model"] = "architecture of the default (DIS + width-0.25 pose net), random weights: bundled file missing"
             result["threads"] = threads or recommended_torch_threads(model)
             torch.set_num_threads(result["threads"])
-            session = VOSession(model, PipelineConfig(motion="network") if name.endswith("-network") else None)
+            motion = "network" if name.endswith("-network") else PipelineConfig.motion
+            session = VOSession(model, PipelineConfig(device=device_name, motion=motion))
             frames_np, k = _rendered_frames(repeats + 2)
             if name.endswith("-pipelined"):
                 times = _time_pipelined(session, frames_np, k)
