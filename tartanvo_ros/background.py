@@ -1,7 +1,8 @@
 """Produce an iterator's items in a background thread, a bounded number ahead of the consumer (no ROS).
 
-The offline replay reads and rectifies frames this way, and ``pipeline.pipelined`` runs its matching stage
-this way: OpenCV and torch release the GIL, so producer and consumer overlap on a 2-core machine.
+The offline replay reads and rectifies frames this way, and ``pipeline.pipelined`` admits frames (and hands
+their flows to its worker threads) this way: OpenCV and torch release the GIL, so producer and consumer overlap
+on a 2-core machine.
 """
 from __future__ import annotations
 

@@ -54,8 +54,6 @@ from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_th
 from .preprocess import Intrinsics
 from .runtime import keep_freed_memory
 
-EUROC_K = Intrinsics(458.654, 457.296, 367.215, 248.375, 752, 480)
-
 
 def _frames(n: int, height: int, width: int, seed: int = 0) -> List[np.ndarray]:
     """A sequence of textured frames panning right by 2 px per frame (uint8 BGR)."""

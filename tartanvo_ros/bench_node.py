@@ -45,7 +45,7 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
 
     from msg_adapters import numpy_to_image
 
-    from .bench import EUROC_K, _rendered_frames
+    from .bench import _rendered_frames
 
     gray, k = _rendered_frames(frames)
     compute_ms = _pipeline_compute_ms(gray, k, checkpoint)
@@ -81,9 +81,9 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     image_pub = node.create_publisher(Image, "/bench/image", qos_profile_sensor_data)
     info_pub = node.create_publisher(CameraInfo, "/bench/camera_info", qos_profile_sensor_data)
-    info = CameraInfo(width=EUROC_K.width, height=EUROC_K.height, distortion_model="plumb_bob")
-    info.k = [EUROC_K.fx, 0.0, EUROC_K.cx, 0.0, EUROC_K.fy, EUROC_K.cy, 0.0, 0.0, 1.0]
-    info.p = [EUROC_K.fx, 0.0, EUROC_K.cx, 0.0, 0.0, EUROC_K.fy, EUROC_K.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    info = CameraInfo(width=k.width, height=k.height, distortion_model="plumb_bob")  # the frames' own camera
+    info.k = [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0]
+    info.p = [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
     info.d = [0.0] * 5
     try:
         deadline = time.monotonic() + 60.0

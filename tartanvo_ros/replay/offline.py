@@ -1,9 +1,9 @@
 """Offline replay: frames through the node's pipeline in-process, as fast as the CPU allows.
 
 The same steps as ``tartanvo_node``: rectify with the frame's :class:`msg_adapters.CameraModel` (unless the
-topic is already rectified), the session's ``match`` and ``estimate`` stages (overlapped by ``pipelined``) on
-the rectified image with the rectified intrinsics (``P``), then ``TrajectoryIntegrator.step`` with a per-step scale. Any :class:`MotionSource` can stand in for
-the pipeline (tests feed ground-truth motion to check the harness end to end).
+topic is already rectified), the session's stages (overlapped across frames by ``pipelined``) on the rectified
+image with the rectified intrinsics (``P``), then ``TrajectoryIntegrator.step`` with a per-step scale. Any
+:class:`MotionSource` can stand in for the pipeline (tests feed ground-truth motion to check the harness end to end).
 """
 from __future__ import annotations
 
@@ -40,8 +40,8 @@ class MotionSource(Protocol):
 class PipelineMotion:
     """The node's pipeline as a motion source (unit-length translation).
 
-    ``run_offline`` runs it with ``pipelined`` (matching of frame t+1 overlaps the motion of frame t; the same
-    results as ``process`` frame by frame).
+    ``run_offline`` runs it with ``pipelined`` (flows of consecutive pairs computed at once beside the motion
+    stage; the same results as ``process`` frame by frame).
     """
 
     def __init__(self, session: VOSession) -> None:

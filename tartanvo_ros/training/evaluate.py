@@ -30,7 +30,7 @@ from ..checkpoint import default_checkpoint_path, load_checkpoint
 from ..errors import InputError
 from ..evaluation.metrics import align_poses, ate_errors, path_length
 from ..geometry import rotation_angle, se3_inverse
-from ..network.matching import DIS_PRESETS, DISMatcher
+from ..network.matching import DIS_PRESETS
 from ..pipeline import PipelineConfig, VOSession
 from ..preprocess import Intrinsics
 from ..synthetic.camera import CameraSpec, realsense_infra1
@@ -82,13 +82,10 @@ def render_recording(name: str, frames: int) -> Recording:
 def session_row(model_path: Path, motion: str = "network", dis_preset: Optional[str] = None) -> Row:
     """The two-stage network of ``model_path`` through ``VOSession`` with motion source ``motion`` (unit translations).
 
-    ``dis_preset`` replaces the DIS preset of the file's metadata (DIS-matcher checkpoints only).
+    ``dis_preset`` replaces the DIS preset of the file's metadata (DIS-matcher checkpoints only, as
+    ``load_checkpoint`` checks).
     """
-    model = load_checkpoint(model_path)
-    if dis_preset is not None:
-        if not isinstance(model.flowNet, DISMatcher):
-            raise ValueError(f"{model_path} has a network matcher; --dis-preset applies to DIS checkpoints only")
-        model.flowNet = DISMatcher(dis_preset)
+    model = load_checkpoint(model_path, dis_preset=dis_preset)
 
     def run(images: Sequence[npt.NDArray[np.uint8]], stamps_ns: Sequence[int], k: Intrinsics) -> "list[Optional[FloatArray]]":
         session = VOSession(model, PipelineConfig(motion=motion))
