@@ -190,6 +190,7 @@ class Graph:
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=2.0)
+        self._spin.join(timeout=5.0)  # the spin thread must leave the wait set before its nodes are destroyed
         self.node.destroy_node()
         self.io.destroy_node()
         self.ctx.try_shutdown()

@@ -69,6 +69,7 @@ class Io:
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=2.0)
+        self.thread.join(timeout=5.0)  # the spin thread must leave the wait set before its node is destroyed
         self.node.destroy_node()
         self.ctx.try_shutdown()
 

@@ -165,6 +165,7 @@ def run_live(
     recorder = _Recorder()
     process: Optional[subprocess.Popen[bytes]] = None
     executor = SingleThreadedExecutor(context=context)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
     try:
         node = rclpy.create_node("tartanvo_replay", context=context)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -173,7 +174,6 @@ def run_live(
         node.create_subscription(Odometry, ODOM_TOPIC, recorder.on_odom, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         node.create_subscription(DiagnosticArray, "/diagnostics", recorder.on_diagnostics, qos)
         executor.add_node(node)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
         with open(log, "wb") as log_file:
             process = subprocess.Popen(node_command(config), stdout=log_file, stderr=subprocess.STDOUT, env=dict(os.environ))
@@ -223,6 +223,8 @@ def run_live(
                 process.kill()
                 process.wait()
         executor.shutdown()
+        if spinner.is_alive():
+            spinner.join(timeout=5.0)  # out of the wait set before the context goes away
         rclpy.try_shutdown(context=context)
         log.unlink(missing_ok=True)
     return _result(stamps, recorder.odom, runtime)
