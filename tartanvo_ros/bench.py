@@ -167,30 +167,38 @@ def _time_pipelined(session: VOSession, frames: List[np.ndarray], k: Intrinsics)
     return [(b - a) * 1e3 for a, b in zip(stamps[1:], stamps[2:])]
 
 
-def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Callable[[int], Any], float, Dict[str, Any]]":
-    """The per-pair step of an official-architecture case, its GFLOP per pair and extra results (bf16 deviation)."""
+def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Callable[[int], Any], Dict[str, float], Dict[str, Any]]":
+    """The per-pair step of an official-architecture case, its GFLOP per pair and extra results (bf16 deviation).
+
+    GFLOP: ``gflop_per_pair`` is what the step executes (counted as it runs, under the caller's
+    ``inference_mode``: Winograd convolutions count their products and transforms), ``gflop_direct_per_pair``
+    the same pair with direct convolutions (the architecture's arithmetic, which the fp32 limit refers to).
+    """
     frames = [_tensor(f, device) for f in _frames(repeats + 3, 448, 640)]
     layer = torch.rand(1, 2, 112, 160, device=device)
     model = _official_model(device, plain=(name == "official-plain"))
     extra: Dict[str, Any] = {}
     if name == "official-plain":
         step: Callable[[int], Any] = lambda i: model(frames[i], frames[i + 1], layer)  # noqa: E731
-        gflop = _count_gflop(lambda: step(0))
     elif name in ("official-optimised", "official-optimised-bf16"):
         step = _streaming_step(model, frames, layer, bf16=name.endswith("-bf16"))
-        gflop = _count_gflop(lambda: model.forward_features(model.encode(frames[0]), model.encode(frames[1]), layer)) - _count_gflop(lambda: model.encode(frames[0]))
         if name.endswith("-bf16"):
             extra["deviation_from_fp32"] = _bf16_deviation(model, frames, layer, step)
     elif name == "matching-only":
         step = lambda i: model.flowNet(frames[i], frames[i + 1])  # noqa: E731
-        gflop = _count_gflop(lambda: step(0))
     elif name == "pose-only":
         flow = torch.rand(1, 2, 112, 160, device=device)
         step = lambda i: model.pose_from_flow(flow, layer)  # noqa: E731
-        gflop = _count_gflop(lambda: step(0))
     else:
         raise ValueError(f"unknown case {name!r}")
-    return step, gflop, extra
+    # A streaming step(0) starts without a cached pyramid and encodes both frames: one encoder pass is not per pair.
+    encoder = _count_gflop(lambda: model.encode(frames[0])) if name.startswith("official-optimised") else 0.0
+    counts: Dict[str, float] = {}
+    for key, winograd in (("gflop_per_pair", True), ("gflop_direct_per_pair", False)):
+        model.flowNet.winograd = winograd
+        counts[key] = _count_gflop(lambda: step(0)) - encoder
+    model.flowNet.winograd = True
+    return step, counts, extra
 
 
 def _setup_process(name: str, threads: int) -> None:
@@ -205,12 +213,20 @@ def _lockstep_worker(name: str, repeats: int, device_name: str, threads: int, co
     _setup_process(name, threads)
     device = torch.device(device_name)
     with torch.inference_mode():
-        step, gflop, _ = _official_step(name, repeats, device)
+        step, flops, _ = _official_step(name, repeats, device)
         step(0)
-        conn.send(gflop)
+        conn.send(flops)
         while (i := conn.recv()) is not None:
             conn.send(_time(lambda _: step(i), 1, 0, device)[0])
     conn.send(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+
+
+def _receive(conn: Any, proc: Any, name: str) -> Any:
+    """The next message from a lock-step worker; a clear error instead of waiting forever if the worker died."""
+    while not conn.poll(1.0):
+        if not proc.is_alive():
+            raise RuntimeError(f"the {name} process of official-lockstep exited with code {proc.exitcode} (its traceback is above)")
+    return conn.recv()
 
 
 def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]:
@@ -225,24 +241,29 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
         procs[name] = ctx.Process(target=_lockstep_worker, args=(name, repeats, device_name, threads, child))
         procs[name].start()
         pipes[name] = parent
-    for name in names:
-        gflop[name] = pipes[name].recv()
-    times: Dict[str, List[float]] = {name: [] for name in names}
-    for i in range(1, repeats + 1):
-        for name in names if i % 2 else names[::-1]:
-            pipes[name].send(i)
-            times[name].append(pipes[name].recv())
-    rss = {}
-    for name in names:
-        pipes[name].send(None)
-        rss[name] = pipes[name].recv()
-        procs[name].join()
+    try:
+        for name in names:
+            gflop[name] = _receive(pipes[name], procs[name], name)
+        times: Dict[str, List[float]] = {name: [] for name in names}
+        for i in range(1, repeats + 1):
+            for name in names if i % 2 else names[::-1]:
+                pipes[name].send(i)
+                times[name].append(_receive(pipes[name], procs[name], name))
+        rss = {}
+        for name in names:
+            pipes[name].send(None)
+            rss[name] = _receive(pipes[name], procs[name], name)
+            procs[name].join()
+    finally:
+        for proc in procs.values():
+            if proc.is_alive():
+                proc.kill()
     plain, optimised = times["official-plain"], times["official-optimised"]
     return {
         "case": "official-lockstep", "device": device_name, "threads": threads or os.cpu_count() or 1,
         "ms": optimised, "ms_median": statistics.median(optimised), "ms_p90": float(np.percentile(optimised, 90)),
         "fps": 1e3 / statistics.median(optimised), "peak_rss_mb": rss["official-optimised"],
-        "gflop_per_pair": gflop["official-optimised"], "plain_ms": plain, "plain_ms_median": statistics.median(plain),
+        **gflop["official-optimised"], "plain_ms": plain, "plain_ms_median": statistics.median(plain),
         "ratio": statistics.median(plain) / statistics.median(optimised),
     }
 
@@ -257,10 +278,10 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
     result: Dict[str, Any] = {"case": name, "device": device_name, "threads": torch.get_num_threads()}
     with torch.inference_mode():
         if name.startswith("official") or name in ("matching-only", "pose-only"):
-            step, gflop, extra = _official_step(name, repeats, device)
+            step, flops, extra = _official_step(name, repeats, device)
             result.update(extra)
             times = _time(step, repeats, warmup=1, device=device)
-            result["gflop_per_pair"] = gflop
+            result.update(flops)
         elif name.startswith("default-pipeline"):
             path = default_checkpoint_path()
             if path.exists():
@@ -361,20 +382,29 @@ def machine_description() -> str:
 
 
 def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops: float) -> str:
-    """Markdown table of the cases; % columns against the theoretical and the measured-GEMM fp32 peak."""
+    """Markdown table of the cases; % columns against the theoretical and the measured-GEMM fp32 peak.
+
+    The rate columns use the FLOPs a case executes; the last FLOP column divides the architecture's
+    direct-convolution count by the time instead: above 100 % means faster than any direct-convolution fp32
+    implementation could run on this CPU (Winograd convolutions execute fewer FLOPs).
+    """
     rows = [
-        "| case | device | threads | ms/pair median | p90 | frames/s | GFLOP/pair | GFLOP/s | % theoretical peak | % GEMM peak | peak RSS MB |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| case | device | threads | ms/pair median | p90 | frames/s | GFLOP/pair executed (direct conv.) | GFLOP/s | "
+        "% theoretical peak | % GEMM peak | direct-conv. GFLOP / time, % theoretical peak | peak RSS MB |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         gflop = r.get("gflop_per_pair")
+        direct = r.get("gflop_direct_per_pair", gflop)
+        seconds = r["ms_median"] / 1e3
         if gflop and r["case"].endswith("-bf16"):
-            flops = f"{gflop:.1f} | {gflop / (r['ms_median'] / 1e3):.0f} | n/a (bf16) | n/a (bf16)"
+            flops = f"{gflop:.1f} ({direct:.1f}) | {gflop / seconds:.0f} | n/a (bf16) | n/a (bf16) | n/a (bf16)"
         elif gflop:
-            rate = gflop / (r["ms_median"] / 1e3)
-            flops = f"{gflop:.1f} | {rate:.0f} | {100 * rate / peak_gflops:.0f} | {100 * rate / gemm_gflops:.0f}"
+            rate = gflop / seconds
+            flops = (f"{gflop:.1f} ({direct:.1f}) | {rate:.0f} | {100 * rate / peak_gflops:.0f} | {100 * rate / gemm_gflops:.0f} | "
+                     f"{100 * direct / seconds / peak_gflops:.0f}")
         else:
-            flops = "- | - | - | -"
+            flops = "- | - | - | - | -"
         rows.append(
             f"| {r['case']} | {r['device']} | {r['threads']} | {r['ms_median']:.1f} | {r['ms_p90']:.1f} | {r['fps']:.1f} | {flops} | {r['peak_rss_mb']:.0f} |"
         )

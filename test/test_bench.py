@@ -27,4 +27,6 @@ def test_lockstep_times_both_sides_in_turn_and_returns_a_table_row() -> None:
     row = bench.run_isolated("official-lockstep", 2, "cpu", 2)
     assert row["case"] == "official-lockstep" and len(row["ms"]) == len(row["plain_ms"]) == 2
     assert row["ratio"] == pytest.approx(row["plain_ms_median"] / row["ms_median"])
-    assert row["gflop_per_pair"] > 100 and row["peak_rss_mb"] > 0
+    # Winograd convolutions execute about a third of the architecture's direct-convolution arithmetic.
+    assert row["gflop_direct_per_pair"] > 100 and 20 < row["gflop_per_pair"] < 0.5 * row["gflop_direct_per_pair"]
+    assert row["peak_rss_mb"] > 0

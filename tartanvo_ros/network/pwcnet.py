@@ -9,22 +9,31 @@ caller can encode each frame once and reuse its pyramid for the next pair.
 sequence of ``torch.cat`` and layers) and the optimised one used by default for inference (``fast=True``:
 each densely connected block is one preallocated buffer that every convolution reads a contiguous
 channel slice of and writes its output into, so nothing is concatenated; LeakyReLU in place; the
-2-channel flow/feature predictors as single matrix products, see ``fastops``). Gradients flow through
-both, but training should use the plain one.
+2-channel flow/feature predictors as single matrix products, see ``fastops``). For fp32 inference on the
+CPU (gradients off, no autocast) the dense blocks of levels 2-3 and the context network, ~90 % of the
+FLOPs, run as Winograd F(4x4, 3x3) convolutions in channels-last buffers (``winograd``): 4x fewer
+multiplications, ~1e-5 relative rounding error. Gradients flow through both implementations (with the
+direct convolutions), but training should use the plain one.
 
 Output: flow at 1/4 of the input resolution, in the network's normalised units (pixels of the
 full-resolution input divided by ``FLOW_NORM``).
 """
 from __future__ import annotations
 
-from typing import Callable, List
+from typing import Callable, Dict, List, Optional, Tuple
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
 from .correlation import MAX_DISPLACEMENT, correlation
-from .fastops import conv3x3_few_outputs, conv_transpose4x4s2_few_outputs
+from . import winograd
+from .fastops import (
+    conv3x3_few_outputs,
+    conv3x3_few_outputs_padded,
+    conv_transpose4x4s2_few_outputs,
+    conv_transpose4x4s2_few_outputs_padded,
+)
 
 FLOW_NORM = 20.0
 """Flow of the published network is in pixels of the 640x448 input divided by this."""
@@ -36,6 +45,10 @@ CorrelationFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 _ENCODER_CHANNELS = (16, 32, 64, 96, 128, 196)
 _DENSE_CHANNELS = (128, 128, 96, 64, 32)
+WINOGRAD_LEVELS = (2, 3)
+"""Levels whose dense blocks (and, at level 2, the context network) run as Winograd convolutions on the CPU.
+
+Coarser levels are too small for the transforms to pay off (level 4 is ~3 % of the FLOPs)."""
 # Upsampled flow from level l+1 is in units of flow_norm / 4 at 1/4 resolution; scale to level l pixels.
 _WARP_SCALE = {5: 0.625, 4: 1.25, 3: 2.5, 2: 5.0}
 
@@ -74,13 +87,21 @@ def warp(x: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
     return out * (mask >= 0.9999).to(x.dtype)
 
 
+def _clear_winograd_kernels(module: "PWCDCNet", *_: object) -> None:
+    module._winograd_kernels.clear()
+
+
 class PWCDCNet(nn.Module):
     """PWC-DC matching network; ``forward(im1, im2)`` with (B, 3, H, W) inputs, H and W multiples of 64."""
 
-    def __init__(self, md: int = MAX_DISPLACEMENT, correlation_fn: CorrelationFn = correlation, fast: bool = True) -> None:
+    def __init__(
+        self, md: int = MAX_DISPLACEMENT, correlation_fn: CorrelationFn = correlation, fast: bool = True, winograd: bool = True
+    ) -> None:
         super().__init__()
         self.correlation_fn = correlation_fn
         self.fast = fast
+        self.winograd = winograd
+        """Let the optimised decoder use Winograd convolutions where it can (fp32 CPU inference)."""
         c = _ENCODER_CHANNELS
         self.conv1a = _conv(3, c[0], stride=2)
         self.conv1aa = _conv(c[0], c[0])
@@ -123,6 +144,15 @@ class PWCDCNet(nn.Module):
         self.dc_conv5 = _conv(96, 64, dilation=16)
         self.dc_conv6 = _conv(64, 32, dilation=1)
         self.dc_conv7 = _predict_flow(32)
+        # Transformed kernels of the Winograd path, by layer name: (weight storage, weight version, kernels);
+        # cleared on loading and on device/dtype moves, which is what changes weights made in inference mode
+        # (inference tensors have no version counter).
+        self._winograd_kernels: Dict[str, Tuple[int, int, torch.Tensor]] = {}
+        self._register_load_state_dict_pre_hook(_clear_winograd_kernels, with_module=True)
+
+    def _apply(self, fn, recurse=True):  # type: ignore[no-untyped-def]
+        self._winograd_kernels.clear()
+        return super()._apply(fn, recurse)
 
     def encode(self, image: torch.Tensor) -> Pyramid:
         """Feature pyramid of one batch of images (B, 3, H, W), BGR in [0, 1]."""
@@ -184,6 +214,71 @@ class PWCDCNet(nn.Module):
             buf[:, start : start + cout] = out
         return buf
 
+    def _use_winograd(self, x: torch.Tensor) -> bool:
+        """Winograd convolutions: enabled, fp32 on the CPU, gradients off, no autocast."""
+        return (
+            self.winograd
+            and x.device.type == "cpu"
+            and x.dtype == torch.float32
+            and not torch.is_grad_enabled()
+            and not torch.is_autocast_enabled("cpu")
+        )
+
+    def _winograd_weight(self, name: str) -> Tuple[torch.Tensor, torch.Tensor]:
+        """Transformed kernels and bias of the 3x3 convolution ``name`` (cached while its weights are unchanged)."""
+        conv = getattr(self, name)[0]
+        key = (conv.weight.data_ptr(), conv.weight._version if not conv.weight.is_inference() else -1)
+        cached = self._winograd_kernels.get(name)
+        if cached is None or cached[:2] != key:
+            cached = (*key, winograd.transform_weight(conv.weight))
+            self._winograd_kernels[name] = cached
+        return cached[2], conv.bias
+
+    def _dense_block_winograd(
+        self, level: int, parts: List[torch.Tensor], transform_all: bool
+    ) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+        """The dense block of ``level`` on ``cat(parts)`` as Winograd convolutions (same result as ``_dense_block``).
+
+        Returns the block's output as a zero-bordered channels-last buffer ``(B, Hp, Wp, C)`` and, when
+        ``transform_all``, its transformed windows ``(36, P, C)`` (the context network's input at level 2).
+        """
+        first = parts[0]
+        b, _, h, w = first.shape
+        th, tw = winograd.tiles(h), winograd.tiles(w)
+        width_in = sum(p.shape[1] for p in parts)
+        total = width_in + sum(_DENSE_CHANNELS)
+        buf = winograd.padded_buffer(b, h, w, total, first)
+        transformed = first.new_empty((winograd.WINDOW**2, b * th * tw, total))
+        start = total - width_in
+        offset = start
+        for part in parts:
+            buf[:, 1 : h + 1, 1 : w + 1, offset : offset + part.shape[1]] = part.permute(0, 2, 3, 1)
+            offset += part.shape[1]
+        winograd.transform_input(buf[..., start:], transformed[..., start:])
+        for i, cout in enumerate(_DENSE_CHANNELS):
+            kernels, bias = self._winograd_weight(f"conv{level}_{i}")
+            products = torch.bmm(transformed[..., start:], kernels)
+            start -= cout
+            out = buf[:, 1 : h + 1, 1 : w + 1, start : start + cout]
+            winograd.transform_output(products, bias, out)
+            F.leaky_relu(out, 0.1, inplace=True)
+            if transform_all or i + 1 < len(_DENSE_CHANNELS):
+                winograd.transform_input(buf[..., start : start + cout], transformed[..., start : start + cout])
+        return buf, (transformed if transform_all else None)
+
+    def _context_winograd(self, buf: torch.Tensor, transformed: torch.Tensor, h: int, w: int) -> torch.Tensor:
+        """``dc_conv1..6`` on the level-2 block output (its transformed windows reused by ``dc_conv1``), NCHW result."""
+        b = buf.shape[0]
+        kernels, bias = self._winograd_weight("dc_conv1")
+        x = buf.new_empty((b, h, w, kernels.shape[2]))
+        winograd.transform_output(torch.bmm(transformed, kernels), bias, x)
+        F.leaky_relu(x, 0.1, inplace=True)
+        for i in range(2, 7):
+            kernels, bias = self._winograd_weight(f"dc_conv{i}")
+            dilation = getattr(self, f"dc_conv{i}")[0].dilation[0]
+            x = F.leaky_relu(winograd.conv3x3(x, kernels, bias, dilation), 0.1, inplace=True)
+        return x.permute(0, 3, 1, 2).contiguous()
+
     def _leaky_conv(self, name: str, x: torch.Tensor) -> torch.Tensor:
         conv = getattr(self, name)[0]
         return F.leaky_relu(conv(x), 0.1, inplace=True)
@@ -198,15 +293,28 @@ class PWCDCNet(nn.Module):
             f1, f2 = pyr1[level - 1], pyr2[level - 1]
             warped = warp(f2, up_flow * _WARP_SCALE[level])
             corr = F.leaky_relu(self.correlation_fn(f1, warped), 0.1, inplace=True)
-            x = self._dense_block_fast(level, [corr, f1, up_flow, up_feat])
+            parts = [corr, f1, up_flow, up_feat]
             predict = getattr(self, f"predict_flow{level}")
-            flow = conv3x3_few_outputs(x, predict.weight, predict.bias)
+            upfeat = getattr(self, f"upfeat{level}", None)
+            h, w = corr.shape[2:]
+            if level in WINOGRAD_LEVELS and self._use_winograd(corr):
+                # x stays a zero-bordered channels-last buffer: no NCHW copy of the block output.
+                buf, transformed = self._dense_block_winograd(level, parts, transform_all=level == 2)
+                flow = conv3x3_few_outputs_padded(buf, h, w, predict.weight, predict.bias)
+                if upfeat is not None:
+                    up_feat = conv_transpose4x4s2_few_outputs_padded(buf, h, w, upfeat.weight, upfeat.bias)
+            else:
+                x, transformed = self._dense_block_fast(level, parts), None
+                flow = conv3x3_few_outputs(x, predict.weight, predict.bias)
+                if upfeat is not None:
+                    up_feat = conv_transpose4x4s2_few_outputs(x, upfeat.weight, upfeat.bias)
             if level > 2:
                 up_flow = getattr(self, f"deconv{level}")(flow)
-                upfeat = getattr(self, f"upfeat{level}")
-                up_feat = conv_transpose4x4s2_few_outputs(x, upfeat.weight, upfeat.bias)
-        for i in range(1, 7):
-            x = self._leaky_conv(f"dc_conv{i}", x)
+        if transformed is not None:
+            x = self._context_winograd(buf, transformed, h, w)
+        else:
+            for i in range(1, 7):
+                x = self._leaky_conv(f"dc_conv{i}", x)
         return flow + conv3x3_few_outputs(x, self.dc_conv7.weight, self.dc_conv7.bias)
 
     def forward(self, im1: torch.Tensor, im2: torch.Tensor) -> torch.Tensor:
