@@ -12,6 +12,8 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from tartanvo_ros.spinning import SpinThread  # noqa: E402
+
 W, H = 320, 240
 FX = FY = 250.0
 CX, CY = W / 2.0, H / 2.0
@@ -141,7 +143,7 @@ class Graph:
         self.executor = MultiThreadedExecutor(num_threads=2, context=self.ctx)
         self.executor.add_node(self.node)
         self.executor.add_node(self.io)
-        self._spin = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spin = SpinThread(self.executor)
         self._spin.start()
         wait_until(lambda: self.image_pub.get_subscription_count() >= 1, 5.0, "the node to subscribe to /image")
         wait_until(lambda: self.node._odom_pub.get_subscription_count() >= 1, 5.0, "the test to subscribe to /tartanvo/odom")
@@ -189,8 +191,8 @@ class Graph:
             return list(self.odom)
 
     def close(self) -> None:
+        self._spin.stop()  # out of the wait set before the executor and its nodes are destroyed
         self.executor.shutdown(timeout_sec=2.0)
-        self._spin.join(timeout=5.0)  # the spin thread must leave the wait set before its nodes are destroyed
         self.node.destroy_node()
         self.io.destroy_node()
         self.ctx.try_shutdown()

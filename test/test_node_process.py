@@ -6,13 +6,14 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any, Dict, List
 
 import numpy as np
 import pytest
+
+from tartanvo_ros.spinning import SpinThread
 
 from node_harness import DT_NS, T0_NS, camera_info_msg, forward_frames, image_msg, random_checkpoint, wait_until
 
@@ -57,7 +58,7 @@ class Io:
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread = SpinThread(self.executor)
         self.thread.start()
 
     def _on_diag(self, msg: Any) -> None:
@@ -68,8 +69,8 @@ class Io:
                 self.camera_builds = int(values["camera_model_builds"])
 
     def close(self) -> None:
+        self.thread.stop()  # out of the wait set before the executor and its node are destroyed
         self.executor.shutdown(timeout_sec=2.0)
-        self.thread.join(timeout=5.0)  # the spin thread must leave the wait set before its node is destroyed
         self.node.destroy_node()
         self.ctx.try_shutdown()
 

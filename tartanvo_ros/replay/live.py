@@ -36,6 +36,7 @@ from tartanvo_ros.node_params import DEFAULT_CAMERA_TO_BASE, transform_from_came
 from tartanvo_ros.replay.errors import LiveModeError, NoFramesError
 from tartanvo_ros.replay.offline import Progress, RunResult, rectified_input
 from tartanvo_ros.replay.recording import RawFrame
+from tartanvo_ros.spinning import SpinThread
 
 FloatArray = npt.NDArray[np.float64]
 IMAGE_TOPIC = "/tartanvo_replay/image"
@@ -165,7 +166,7 @@ def run_live(
     recorder = _Recorder()
     process: Optional[subprocess.Popen[bytes]] = None
     executor = SingleThreadedExecutor(context=context)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner = SpinThread(executor)
     try:
         node = rclpy.create_node("tartanvo_replay", context=context)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -222,9 +223,8 @@ def run_live(
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
+        spinner.stop()  # out of the wait set before the executor and the context go away
         executor.shutdown()
-        if spinner.is_alive():
-            spinner.join(timeout=5.0)  # out of the wait set before the context goes away
         rclpy.try_shutdown(context=context)
         log.unlink(missing_ok=True)
     return _result(stamps, recorder.odom, runtime)

@@ -1,0 +1,47 @@
+"""SpinThread: an executor spun in the background stops before the executor shuts down (no wait-set race)."""
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import pytest
+
+from tartanvo_ros.spinning import SPIN_STEP_S, SpinThread
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+rclpy = pytest.importorskip("rclpy")
+
+
+def test_stop_leaves_the_executor_before_shutdown_and_callbacks_ran():
+    from rclpy.executors import SingleThreadedExecutor
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=97)
+    errors: list = []
+    previous_hook = threading.excepthook
+    threading.excepthook = lambda args: errors.append(args.exc_value)
+    try:
+        node = rclpy.create_node("spin_test", context=ctx)
+        ticks: list = []
+        node.create_timer(0.01, lambda: ticks.append(time.monotonic()))
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        spinner = SpinThread(executor)
+        spinner.start()
+        deadline = time.monotonic() + 5.0
+        while len(ticks) < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        start = time.monotonic()
+        spinner.stop()
+        stopped_after = time.monotonic() - start
+        assert not spinner._thread.is_alive() and stopped_after < 10 * SPIN_STEP_S
+        count = len(ticks)
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        time.sleep(0.05)
+        assert len(ticks) >= 3 and len(ticks) == count  # callbacks ran while spinning, none after stop
+    finally:
+        threading.excepthook = previous_hook
+        ctx.try_shutdown()
+    assert errors == []
