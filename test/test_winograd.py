@@ -31,7 +31,7 @@ def test_one_dimensional_transforms_compute_a_valid_correlation_exactly():
 def test_conv3x3_equals_conv2d(shape, dilation):
     gen = torch.Generator().manual_seed(1)
     b, c, h, w = shape
-    x = torch.randn(b, h, w, c, generator=gen, dtype=torch.float64)
+    x = torch.randn(b, c, h, w, generator=gen, dtype=torch.float64).permute(0, 2, 3, 1)  # channels-last view
     weight = torch.randn(11, c, 3, 3, generator=gen, dtype=torch.float64)
     bias = torch.randn(11, generator=gen, dtype=torch.float64)
     expected = F.conv2d(x.permute(0, 3, 1, 2), weight, bias, padding=dilation, dilation=dilation).permute(0, 2, 3, 1)

@@ -133,7 +133,7 @@ def conv3x3(x: torch.Tensor, weight_t: torch.Tensor, bias: torch.Tensor, dilatio
     sh, sw = h // d, w // d
     buffer = padded_buffer(b * d * d, sh, sw, c, x)
     # Sub-image (ry, rx) holds pixels (d * sy + ry, d * sx + rx); d = 1 is the map itself.
-    buffer.view(b, d, d, *buffer.shape[1:])[:, :, :, 1 : sh + 1, 1 : sw + 1] = x.view(b, sh, d, sw, d, c).permute(
+    buffer.view(b, d, d, *buffer.shape[1:])[:, :, :, 1 : sh + 1, 1 : sw + 1] = x.reshape(b, sh, d, sw, d, c).permute(
         0, 2, 4, 1, 3, 5
     )
     th, tw = tiles(sh), tiles(sw)
