@@ -17,6 +17,8 @@
     device: "cpu"
     # torch.set_num_threads for CPU inference; 0 = automatic (1 with the DIS matcher, all cores with the matching network)
     num_threads: 0
+    # Overlap the stages of consecutive frames: the next frame is matched while the motion stage of the previous one runs (two worker threads; more frames per second near capacity); false: one frame at a time (lowest latency when the camera is faster than the node)
+    overlap_stages: true
     # header.frame_id of the outputs (REP-105 odom frame)
     odom_frame: "odom"
     # child_frame_id of the odometry (REP-103 body frame)

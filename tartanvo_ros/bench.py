@@ -423,6 +423,8 @@ def main(argv: "List[str] | None" = None) -> int:
     parser.add_argument("--rounds", type=int, default=1,
                         help="passes over the cases (order reversed every other pass); the table shows the median pass per case")
     parser.add_argument("--node", action="store_true", help="also measure the node end to end over DDS")
+    parser.add_argument("--node-rate-hz", type=float, default=10.0,
+                        help="camera rate of the node measurement (10: below the node's capacity, so latency is not queueing)")
     parser.add_argument("--json", help="also write all results to this JSON file")
     args = parser.parse_args(argv)
     if args.device.startswith("cuda") and not torch.cuda.is_available():
@@ -465,7 +467,7 @@ def main(argv: "List[str] | None" = None) -> int:
     if args.node:
         from .bench_node import run_node_benchmark
 
-        node_result = run_node_benchmark()
+        node_result = run_node_benchmark(rate_hz=args.node_rate_hz)
         print(
             f"node end to end (image published -> odometry received, DDS localhost, {node_result['rate_hz']:.0f} Hz): "
             f"p50 {node_result['latency_ms_p50']:.1f} ms, p99 {node_result['latency_ms_p99']:.1f} ms, "

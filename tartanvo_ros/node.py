@@ -1,17 +1,22 @@
 """``tartanvo_node``: monocular TartanVO odometry from ``image`` + ``camera_info`` to ``/tartanvo/odom``.
 
 A thin ROS 2 shell over :class:`tartanvo_ros.pipeline.VOSession`. The image callback only stores the newest
-message in a depth-1 slot (older pending frames are dropped and counted as ``stale``); a worker thread runs
-inference on it, so the executor is never blocked by the network. Outputs follow REP-103/REP-105:
+message in a depth-1 slot (older pending frames are dropped and counted as ``stale``); two worker threads run
+inference on it, so the executor is never blocked by the network: the matching thread admits the frame (in order,
+under the state lock) and computes its pair's flow, the motion thread runs the pose network and the refinement and
+publishes, so the flow of one frame overlaps the motion stage of the previous one (the pairs stay in order; a reset
+discards the pair in flight). Outputs follow REP-103/REP-105:
 ``nav_msgs/Odometry`` in ``odom_frame`` with ``child_frame_id = base_frame``, the twist in the child frame,
 covariances from :mod:`tartanvo_ros.node_covariance`. Parameters: :mod:`tartanvo_ros.node_params`.
 """
 from __future__ import annotations
 
+import queue
 import sys
 import threading
 import time
 from collections import deque
+from dataclasses import dataclass
 from typing import Any, Deque, Dict, List, Optional
 
 import numpy as np
@@ -63,6 +68,22 @@ LATCHED_CAMERA_INFO_QOS = QoSProfile(
 """Second camera_info subscription, made when a latched publisher is discovered: gets a CameraInfo sent once."""
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 _LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
+
+
+HANDOFF_POLL_S = 0.2
+"""How often a blocked hand-off to the motion thread re-checks that the node is still running."""
+
+
+@dataclass(frozen=True)
+class _MotionJob:
+    """A matched pair handed from the matching thread to the motion thread."""
+
+    generation: int
+    """The node's reset generation when the pair was admitted: a pair from before a reset is discarded."""
+    pair: MatchedPair
+    stamp_ns: int
+    dt_ns: int
+    step_m: float
 
 
 class StartupError(TartanVOError):
@@ -130,13 +151,17 @@ class TartanVONode(Node):
         self._last_stamp_ns: Optional[int] = None
         self._extrinsic_resolved = False
         self._state_lock = threading.Lock()
+        self._generation = 0
         self._slot: LatestSlot[Image] = LatestSlot()
+        self._jobs: "queue.Queue[Optional[_MotionJob]]" = queue.Queue(maxsize=1)
         self._path: Deque[PoseStamped] = deque(maxlen=self._config.path_max_length)
         self._create_interfaces(self._config)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._running = True
-        self._worker = threading.Thread(target=self._work, name="tartanvo_inference", daemon=True)
+        self._worker = threading.Thread(target=self._work, name="tartanvo_matching", daemon=True)
+        self._motion_worker = threading.Thread(target=self._motion_work, name="tartanvo_motion", daemon=True)
+        self._motion_worker.start()
         self._worker.start()
         self.get_logger().info(
             f"ready: model {self._checkpoint_path} (matcher {self._model_info['matcher']}, trained on "
@@ -262,6 +287,7 @@ class TartanVONode(Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._state_lock:
+            self._generation += 1  # a pair in flight belongs to the old trajectory
             self._session.reset()
             self._integrator.reset()
             self._pose_cov = np.zeros((6, 6))
@@ -273,27 +299,60 @@ class TartanVONode(Node):
         response.message = "trajectory restarted at identity"
         return response
 
-    # ---- worker thread -------------------------------------------------------------------------------------
+    # ---- worker threads --------------------------------------------------------------------------------
     def _work(self) -> None:
+        """Matching thread: newest image -> admitted frame -> its pair's flow, handed to the motion thread."""
         while self._running:
             msg = self._slot.take(timeout_s=0.2)
             if msg is None:
                 continue
             try:
-                self._handle_frame(msg)
+                job = self._handle_frame(msg)
+                if job is None:
+                    continue
+                if self._config.overlap_stages:
+                    self._hand_off(job)
+                else:  # one frame at a time: the motion stage in this thread
+                    self._finish_or_drop(job)
             except Exception as exc:  # noqa: BLE001 - keep the worker alive; the error is counted and logged
                 self._drop("internal_error", f"unexpected {type(exc).__name__}: {exc}")
 
-    def _handle_frame(self, msg: Image) -> None:
-        """Decode, rectify and run one frame; every failure becomes a counted, throttled drop."""
+    def _hand_off(self, job: _MotionJob) -> None:
+        """Queue ``job`` for the motion thread, waiting while it is busy with the previous pair."""
+        while self._running:
+            try:
+                self._jobs.put(job, timeout=HANDOFF_POLL_S)
+                return
+            except queue.Full:
+                continue
+
+    def _motion_work(self) -> None:
+        """Motion thread: pose network, refinement and publication of each handed-off pair, in order."""
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            try:
+                self._finish_or_drop(job)
+            except Exception as exc:  # noqa: BLE001 - keep the worker alive; the error is counted and logged
+                self._drop("internal_error", f"unexpected {type(exc).__name__}: {exc}")
+
+    def _finish_or_drop(self, job: _MotionJob) -> None:
+        try:
+            self._finish(job)
+        except FrameRejected as exc:
+            self._drop(exc.reason, str(exc))
+
+    def _handle_frame(self, msg: Image) -> Optional[_MotionJob]:
+        """Decode, rectify, admit and match one frame; every failure becomes a counted, throttled drop."""
         try:
             stamp_ns = self._stamp_of(msg)
             frame, k = self._camera.prepare(self._decode(msg))
             self._resolve_extrinsic(msg.header.frame_id)
-            with self._state_lock:
-                self._step(frame, k, stamp_ns)
+            return self._admit_and_match(frame, k, stamp_ns)
         except FrameRejected as exc:
             self._drop(exc.reason, str(exc))
+            return None
 
     @staticmethod
     def _stamp_of(msg: Image) -> int:
@@ -311,49 +370,67 @@ class TartanVONode(Node):
         except (ImageLayoutError, MessageFieldError) as exc:
             raise FrameRejected("bad_image", str(exc)) from exc
 
-    def _step(self, frame: Any, k: Any, stamp_ns: int) -> None:
-        """Pair the frame with the previous one and publish the motion (holds the state lock)."""
-        last = self._last_stamp_ns
-        if last is not None and stamp_ns <= last:
-            raise FrameRejected("bad_stamp", f"stamp {stamp_ns} ns is not after the previous frame's {last} ns")
-        if last is not None and stamp_ns - last > self._config.max_gap_ns:
-            self._stats.gap_restart()
-            self._log_throttled("gap", f"gap of {(stamp_ns - last) * 1e-9:.3f} s > max_gap_s: pairing restarts here")
-            self._session.reset()
-            last = None
-        step_m = 1.0
-        if last is not None:
-            try:
-                step_m = self._scale.step_m(stamp_ns - last, stamp_ns, time.monotonic_ns())
-            except ScaleUnavailable as exc:
-                raise FrameRejected("no_scale", str(exc)) from exc
-        estimate = self._infer(frame, stamp_ns, k)
-        self._last_stamp_ns = stamp_ns
-        if estimate is not None and last is not None:
-            self._publish_motion(estimate, step_m, stamp_ns - last, stamp_ns)
+    def _admit_and_match(self, frame: Any, k: Any, stamp_ns: int) -> Optional[_MotionJob]:
+        """Pair the frame with the previous one (in order, under the state lock), then compute the flow outside it.
 
-    def _infer(self, frame: Any, stamp_ns: int, k: Any) -> Optional[MotionEstimate]:
+        Returns the job for the motion thread, or None when the frame starts a pair (first frame, restart).
+        """
         start = time.perf_counter()
+        with self._state_lock:
+            last = self._last_stamp_ns
+            if last is not None and stamp_ns <= last:
+                raise FrameRejected("bad_stamp", f"stamp {stamp_ns} ns is not after the previous frame's {last} ns")
+            if last is not None and stamp_ns - last > self._config.max_gap_ns:
+                self._stats.gap_restart()
+                self._log_throttled("gap", f"gap of {(stamp_ns - last) * 1e-9:.3f} s > max_gap_s: pairing restarts here")
+                self._session.reset()
+                last = None
+            step_m = 1.0
+            if last is not None:
+                try:
+                    step_m = self._scale.step_m(stamp_ns - last, stamp_ns, time.monotonic_ns())
+                except ScaleUnavailable as exc:
+                    raise FrameRejected("no_scale", str(exc)) from exc
+            pending = self._guarded(lambda: self._session.admit(frame, stamp_ns, k), self._generation, locked=True)
+            self._last_stamp_ns = stamp_ns  # the frame is the previous frame of the next one, whatever its pair gives
+            generation = self._generation
+        if pending is None or last is None:
+            self._stats.processed((time.perf_counter() - start) * 1e3)
+            return None
+        pair = self._guarded(lambda: self._session.flow(pending), generation)
+        return _MotionJob(generation, pair, stamp_ns, stamp_ns - last, step_m)
+
+    def _guarded(self, stage: Any, generation: int, locked: bool = False) -> Any:
+        """Run a pipeline stage: ``InputError`` (bad input or non-finite output: state kept) and any other failure
+        (pairing restarts, unless a reset already restarted it) become ``model_failure`` drops. ``locked``: the
+        caller holds the state lock."""
         try:
-            pair = self._session.match(frame, stamp_ns, k)
-            estimate = None if pair is None else self._estimate(pair, stamp_ns)
-        except InputError as exc:  # bad image, stamp or size: session state kept
+            return stage()
+        except InputError as exc:
             raise FrameRejected("model_failure", str(exc)) from exc
         except Exception as exc:  # noqa: BLE001 - a network failure must not kill the node
+            if locked:
+                self._restart_pairing(generation)
+            else:
+                with self._state_lock:
+                    self._restart_pairing(generation)
+            raise FrameRejected("model_failure", f"inference failed ({type(exc).__name__}: {exc}); pairing restarts") from exc
+
+    def _restart_pairing(self, generation: int) -> None:
+        """After a stage failure (state lock held): the next frame starts a new pair, pairs in flight are discarded."""
+        if generation == self._generation:
+            self._generation += 1
             self._session.reset()
             self._last_stamp_ns = None
-            raise FrameRejected("model_failure", f"inference failed ({type(exc).__name__}: {exc}); pairing restarts") from exc
-        self._stats.processed(estimate.inference_ms if estimate else (time.perf_counter() - start) * 1e3)
-        return estimate
 
-    def _estimate(self, pair: MatchedPair, stamp_ns: int) -> MotionEstimate:
-        """The motion stage; if it rejects the pair (non-finite flow or pose), the frame is still the session's
-        previous frame (and ours)."""
-        try:
-            return self._session.estimate(pair)
-        except InputError:
-            self._last_stamp_ns = stamp_ns
-            raise
+    def _finish(self, job: _MotionJob) -> None:
+        """Motion stage of one pair, then (in order, under the state lock) its publication."""
+        estimate: MotionEstimate = self._guarded(lambda: self._session.estimate(job.pair), job.generation)
+        with self._state_lock:  # counted and published under the lock: "processed" means its outputs are out
+            self._stats.processed(estimate.inference_ms)
+            if job.generation != self._generation:
+                return  # reset (service or failure) while the pair was in flight: not part of the new trajectory
+            self._publish_motion(estimate, job.step_m, job.dt_ns, job.stamp_ns)
 
     def _publish_motion(self, est: MotionEstimate, step_m: float, dt_ns: int, stamp_ns: int) -> None:
         """Integrate one step; publish odom/pose/path/TF only if everything is finite (else roll back)."""
@@ -429,11 +506,14 @@ class TartanVONode(Node):
         self._diag_pub.publish(DiagnosticArray(header=header, status=[status]))
 
     def destroy_node(self) -> None:
-        """Stop the worker thread (after at most one inference), then destroy the node."""
+        """Stop the worker threads (after at most one pair each), then destroy the node."""
         self._running = False
         self._slot.close()
         if self._worker.is_alive():
             self._worker.join()
+        self._jobs.put(None)  # after the pairs already handed off
+        if self._motion_worker.is_alive():
+            self._motion_worker.join()
         super().destroy_node()
 
 

@@ -57,6 +57,9 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("device", "cpu", "Torch device: 'cpu', 'cuda' or 'cuda:N' (cuda without CUDA is a startup error)"),
     ParamSpec("num_threads", 0, "torch.set_num_threads for CPU inference; 0 = automatic (1 with the DIS matcher, "
               "all cores with the matching network)", int_range=(0, 256)),
+    ParamSpec("overlap_stages", True, "Overlap the stages of consecutive frames: the next frame is matched while the "
+              "motion stage of the previous one runs (two worker threads; more frames per second near capacity); "
+              "false: one frame at a time (lowest latency when the camera is faster than the node)"),
     ParamSpec("odom_frame", "odom", "header.frame_id of the outputs (REP-105 odom frame)"),
     ParamSpec("base_frame", "base_link", "child_frame_id of the odometry (REP-103 body frame)"),
     ParamSpec("camera_to_base", list(DEFAULT_CAMERA_TO_BASE),
@@ -122,6 +125,7 @@ class NodeConfig:
     precision: str
     device: str
     num_threads: int
+    overlap_stages: bool
     odom_frame: str
     base_frame: str
     T_base_cam: FloatArray
@@ -244,6 +248,7 @@ def config_from_values(values: Mapping[str, ParamValue]) -> NodeConfig:
         precision=str(merged["precision"]),
         device=device,
         num_threads=int(merged["num_threads"]),  # type: ignore[arg-type]
+        overlap_stages=bool(merged["overlap_stages"]),
         odom_frame=str(merged["odom_frame"]),
         base_frame=str(merged["base_frame"]),
         T_base_cam=T_base_cam,

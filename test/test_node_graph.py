@@ -482,3 +482,86 @@ def test_mono8_frames_give_the_odometry_of_their_bgr8_replicas(make_graph, frame
                        m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z,
                        m.pose.pose.orientation.w) for m in odom])
     assert poses[0] == poses[1]
+
+
+def test_next_frame_is_matched_while_the_motion_stage_runs(make_graph, frames):
+    """The matching thread computes frame 2's flow while the motion thread still works on pair (0, 1)."""
+    import threading
+
+    g = make_graph()
+    session = g.node._session
+    flows: list = []
+    real_flow, real_estimate = session.flow, session.estimate
+    overlapped: list = []
+
+    def flow(pending: Any) -> Any:
+        out = real_flow(pending)
+        flows.append(pending.stamp_ns)
+        return out
+
+    def estimate(pair: Any) -> Any:
+        if pair.stamp_ns == T0_NS + DT_NS:  # hold the first pair until the next frame has been matched
+            deadline = time.monotonic() + 10.0
+            while len(flows) < 2 and time.monotonic() < deadline:
+                time.sleep(0.005)
+            overlapped.append(len(flows) >= 2 and threading.current_thread().name == "tartanvo_motion")
+        return real_estimate(pair)
+
+    session.flow, session.estimate = flow, estimate
+    g.send_and_wait(frames[0], T0_NS, 1)
+    g.send(frames[1], T0_NS + DT_NS)
+    wait_until(lambda: len(flows) >= 1, 5.0, "the first pair's flow")
+    g.send(frames[2], T0_NS + 2 * DT_NS)
+    odom = wait_odom(g, 2, timeout_s=15.0)
+    assert overlapped == [True]
+    assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 2 * DT_NS]  # in order
+
+
+def test_reset_discards_the_pair_in_flight(make_graph, frames):
+    """A reset while a pair is in the motion stage: that pair is not published; the next pair starts at identity."""
+    import threading
+
+    from std_srvs.srv import Trigger
+
+    g = make_graph()
+    session = g.node._session
+    real_estimate = session.estimate
+    entered, release = threading.Event(), threading.Event()
+
+    def held(pair: Any) -> Any:
+        entered.set()
+        release.wait(10.0)
+        return real_estimate(pair)
+
+    session.estimate = held
+    g.send_and_wait(frames[0], T0_NS, 1)
+    g.send(frames[1], T0_NS + DT_NS)
+    wait_until(entered.is_set, 5.0, "the pair to reach the motion stage")
+    g.node._on_reset(Trigger.Request(), Trigger.Response())
+    release.set()
+    g.settle()
+    assert g.odom_copy() == [] and g.counter("processed") == 2
+    session.estimate = lambda pair: _stub_motion(np.eye(4))
+    run_frames(g, frames[2:4], start=2, received_before=2)
+    odom = wait_odom(g, 1)
+    assert [stamp_of(m) for m in odom] == [T0_NS + 3 * DT_NS]  # pair (2, 3): frame 2 started a new pair
+    p = odom[0].pose.pose.position
+    assert (p.x, p.y, p.z) == (0.0, 0.0, 0.0)
+
+
+def test_one_frame_at_a_time_when_overlap_stages_is_off(make_graph, frames):
+    import threading
+
+    g = make_graph({"overlap_stages": False})
+    threads: list = []
+    real_estimate = g.node._session.estimate
+
+    def estimate(pair: Any) -> Any:
+        threads.append(threading.current_thread().name)
+        return real_estimate(pair)
+
+    g.node._session.estimate = estimate
+    run_frames(g, frames[:3])
+    odom = wait_odom(g, 2)
+    assert threads == ["tartanvo_matching"] * 2
+    assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 2 * DT_NS]
