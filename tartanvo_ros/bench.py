@@ -7,8 +7,10 @@ its peak RSS is its own. Cases:
   recomputed for every pair, straightforward per-displacement correlation.
 - ``official-optimised``: the same network streaming (each frame encoded once, the previous frame's
   pyramid cached), matmul-based correlation, the concatenation-free decoder with the 2-channel
-  predictors as matrix products (``PWCDCNet.fast``), ``inference_mode``, freed memory kept by the
-  allocator (``runtime.keep_freed_memory``, as in the node; the plain case runs with the default allocator).
+  predictors as matrix products (``PWCDCNet.fast``) and Winograd F(4x4, 3x3) convolutions for the
+  dense blocks of levels 2-3 and the context network (``PWCDCNet.winograd``), ``inference_mode``, freed
+  memory kept by the allocator (``runtime.keep_freed_memory``, as in the node; the plain case runs with
+  the default allocator).
 - ``official-optimised-bf16``: the optimised path with the matching network under bf16 autocast
   (``precision="bf16"``), plus its deviation from fp32 on the first pair (same weights).
 - ``official-lockstep``: ``official-plain`` and ``official-optimised`` in two processes (same weights and frames,
@@ -28,7 +30,10 @@ its peak RSS is its own. Cases:
 Timings do not depend on the weights' values, so the published architecture is timed with random
 weights (the official file cannot be downloaded here). The achieved fraction of the fp32 peak is given
 against two peaks: the theoretical one of this CPU (cores x clock x fp32 FLOP/cycle: 32 with AVX2 FMA,
-64 with two AVX-512 FMA units) and the one a large fp32 matrix product actually reaches here.
+64 with two AVX-512 FMA units) and the one a large fp32 matrix product actually reaches here. Rates use
+the FLOPs a case executes (counted as it runs); a last column divides the architecture's direct-convolution
+FLOPs by the time, which is what an fp32 limit of the published architecture refers to (Winograd
+convolutions execute fewer).
 """
 from __future__ import annotations
 
