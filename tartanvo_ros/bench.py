@@ -101,17 +101,23 @@ def _time(fn: Callable[[int], Any], repeats: int, warmup: int, device: torch.dev
     return out
 
 
-def _official_model(device: torch.device, plain: bool) -> VONet:
-    """The published architecture with He-normal weights and U(-0.05, 0.05) biases (the scheme of the reference's
-    golden vectors: activations and flows of realistic size, which the bf16 deviation depends on; timing does not)."""
-    torch.manual_seed(0)
-    model = VONet().eval()
+def init_he_normal_(module: torch.nn.Module) -> None:
+    """He-normal weights and U(-0.05, 0.05) biases in place, from torch's global generator (the scheme of the
+    reference's golden vectors: activations and flows of realistic size)."""
     with torch.no_grad():
-        for name, p in model.named_parameters():
+        for name, p in module.named_parameters():
             if name.endswith("bias"):
                 p.uniform_(-0.05, 0.05)
             else:
                 p.normal_(0.0, float(np.sqrt(2.0 / np.prod(p.shape[1:]))))
+
+
+def _official_model(device: torch.device, plain: bool) -> VONet:
+    """The published architecture with ``init_he_normal_`` weights (the bf16 deviation depends on realistic
+    activations; timing does not)."""
+    torch.manual_seed(0)
+    model = VONet().eval()
+    init_he_normal_(model)
     model = model.to(device)
     model.flowNet.correlation_fn = correlation_reference if plain else correlation
     model.flowNet.fast = not plain

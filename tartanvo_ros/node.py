@@ -11,13 +11,12 @@ covariances from :mod:`tartanvo_ros.node_covariance`. Parameters: :mod:`tartanvo
 """
 from __future__ import annotations
 
-import queue
 import sys
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Deque, Dict, List, Optional
+from typing import Any, Deque, Dict, Iterator, List, Optional
 
 import numpy as np
 import rclpy
@@ -41,6 +40,7 @@ from std_srvs.srv import Trigger
 from msg_adapters import header_stamp_ns, image_to_mono8_or_bgr8, odometry_msg, pose_stamped_msg, transform_stamped_msg
 from msg_adapters.errors import CameraInfoError, ImageLayoutError, MessageFieldError, TimeRangeError, UnsupportedEncodingError
 
+from .background import run_ahead
 from .checkpoint import default_checkpoint_path, load_checkpoint
 from .errors import InputError, TartanVOError
 from .geometry import make_transform, matrix_from_quat_xyzw, rotvec_from_matrix
@@ -68,10 +68,6 @@ LATCHED_CAMERA_INFO_QOS = QoSProfile(
 """Second camera_info subscription, made when a latched publisher is discovered: gets a CameraInfo sent once."""
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 _LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
-
-
-HANDOFF_POLL_S = 0.2
-"""How often a blocked hand-off to the motion thread re-checks that the node is still running."""
 
 
 @dataclass(frozen=True)
@@ -153,16 +149,14 @@ class TartanVONode(Node):
         self._state_lock = threading.Lock()
         self._generation = 0
         self._slot: LatestSlot[Image] = LatestSlot()
-        self._jobs: "queue.Queue[Optional[_MotionJob]]" = queue.Queue(maxsize=1)
         self._path: Deque[PoseStamped] = deque(maxlen=self._config.path_max_length)
         self._create_interfaces(self._config)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._running = True
-        self._worker = threading.Thread(target=self._work, name="tartanvo_matching", daemon=True)
+        # The motion thread consumes the pairs that its matching thread ("tartanvo_matching", run_ahead) produces.
         self._motion_worker = threading.Thread(target=self._motion_work, name="tartanvo_motion", daemon=True)
         self._motion_worker.start()
-        self._worker.start()
         self.get_logger().info(
             f"ready: model {self._checkpoint_path} (matcher {self._model_info['matcher']}, trained on "
             f"{self._model_info['trained_on']}) on {self._config.device}; image {self._image_sub.topic_name}, "
@@ -300,38 +294,28 @@ class TartanVONode(Node):
         return response
 
     # ---- worker threads --------------------------------------------------------------------------------
-    def _work(self) -> None:
-        """Matching thread: newest image -> admitted frame -> its pair's flow, handed to the motion thread."""
+    def _matched(self) -> Iterator[_MotionJob]:
+        """Matching thread: newest image -> admitted frame -> its pair's flow, yielded to the motion thread
+        (with ``overlap_stages`` false, finished here instead)."""
         while self._running:
             msg = self._slot.take(timeout_s=0.2)
             if msg is None:
                 continue
             try:
                 job = self._handle_frame(msg)
-                if job is None:
-                    continue
-                if self._config.overlap_stages:
-                    self._hand_off(job)
-                else:  # one frame at a time: the motion stage in this thread
+                if job is not None and not self._config.overlap_stages:  # one frame at a time
                     self._finish_or_drop(job)
+                    continue
             except Exception as exc:  # noqa: BLE001 - keep the worker alive; the error is counted and logged
                 self._drop("internal_error", f"unexpected {type(exc).__name__}: {exc}")
-
-    def _hand_off(self, job: _MotionJob) -> None:
-        """Queue ``job`` for the motion thread, waiting while it is busy with the previous pair."""
-        while self._running:
-            try:
-                self._jobs.put(job, timeout=HANDOFF_POLL_S)
-                return
-            except queue.Full:
                 continue
+            if job is not None:
+                yield job
 
     def _motion_work(self) -> None:
-        """Motion thread: pose network, refinement and publication of each handed-off pair, in order."""
-        while True:
-            job = self._jobs.get()
-            if job is None:
-                return
+        """Motion thread: pose network, refinement and publication of each matched pair, in order; at most one
+        matched pair waits for it while the matching thread works on the next frame."""
+        for job in run_ahead(self._matched(), depth=1, name="tartanvo_matching"):
             try:
                 self._finish_or_drop(job)
             except Exception as exc:  # noqa: BLE001 - keep the worker alive; the error is counted and logged
@@ -508,10 +492,7 @@ class TartanVONode(Node):
     def destroy_node(self) -> None:
         """Stop the worker threads (after at most one pair each), then destroy the node."""
         self._running = False
-        self._slot.close()
-        if self._worker.is_alive():
-            self._worker.join()
-        self._jobs.put(None)  # after the pairs already handed off
+        self._slot.close()  # the matching thread ends, then the motion thread after the pairs already matched
         if self._motion_worker.is_alive():
             self._motion_worker.join()
         super().destroy_node()

@@ -5,6 +5,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from tartanvo_ros.bench import init_he_normal_
 from tartanvo_ros.network import PWCDCNet, pwcnet, winograd
 from tartanvo_ros.network.fastops import conv3x3_few_outputs_padded, conv_transpose4x4s2_few_outputs_padded
 
@@ -80,12 +81,7 @@ def test_few_output_convolutions_on_padded_buffers_equal_torch():
 def _random_net(seed: int) -> PWCDCNet:
     torch.manual_seed(seed)
     net = PWCDCNet().eval()
-    with torch.no_grad():
-        for name, p in net.named_parameters():
-            if name.endswith("bias"):
-                p.uniform_(-0.05, 0.05)
-            else:
-                p.normal_(0.0, float((2.0 / p[0].numel()) ** 0.5))
+    init_he_normal_(net)
     return net
 
 
