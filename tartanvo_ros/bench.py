@@ -49,13 +49,14 @@ import sys
 import time
 from typing import Any, Callable, Dict, List
 
+import cv2
 import numpy as np
 import torch
 
 from .checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 from .network import VONet, correlation, correlation_reference
 from .network.pwcnet import FLOW_NORM
-from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads
+from .pipeline import PipelineConfig, VOSession, pipelined, recommended_opencv_threads, recommended_torch_threads
 from .preprocess import Intrinsics
 from .runtime import keep_freed_memory
 
@@ -63,8 +64,6 @@ from .runtime import keep_freed_memory
 def _frames(n: int, height: int, width: int, seed: int = 0) -> List[np.ndarray]:
     """A sequence of textured frames panning right by 2 px per frame (uint8 BGR)."""
     rng = np.random.default_rng(seed)
-    import cv2
-
     base = cv2.resize(rng.integers(0, 256, (height // 6, (width + 2 * n) // 6), dtype=np.uint8), (width + 2 * n, height))
     return [np.ascontiguousarray(np.repeat(base[:, 2 * i : 2 * i + width, None], 3, axis=2)) for i in range(n)]
 
@@ -307,6 +306,10 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             session = VOSession(model, PipelineConfig(device=device_name, motion=motion))
             frames_np, k = _rendered_frames(repeats + 2)
             if name.endswith("-pipelined"):
+                opencv_threads = recommended_opencv_threads(model)
+                if opencv_threads is not None:  # as the offline replay (each case runs in its own process)
+                    cv2.setNumThreads(opencv_threads)
+                result["opencv_threads"] = cv2.getNumThreads()
                 times = _time_pipelined(session, frames_np, k)
             else:
                 session.process(frames_np[0], 0, k)

@@ -322,7 +322,7 @@ class VOSession:
                     raise InputError("no essential matrix could be estimated from this pair's flow; frame skipped")
                 T_prev_curr = T_essential
             residual = float(np.median(np.abs(sampson_distances(matches, T_prev_curr))))
-        mags = np.hypot(pair.flow_px[0], pair.flow_px[1])
+        mags = np.sqrt(pair.flow_px[0] ** 2 + pair.flow_px[1] ** 2)  # np.hypot is 5x slower (guards overflow)
         return MotionEstimate(
             T_prev_curr=T_prev_curr,
             translation_norm_raw=raw_norm,
@@ -351,6 +351,19 @@ def recommended_matching_workers(model: VONet, cpu_count: Optional[int] = None) 
     if not isinstance(model.flowNet, DISMatcher):
         return 1
     return max(1, min(MAX_DIS_WORKERS, cpu_count or os.cpu_count() or 1))
+
+
+def recommended_opencv_threads(model: VONet, cpu_count: Optional[int] = None) -> Optional[int]:
+    """OpenCV's thread count for ``pipelined`` with this model: 1 when its DIS flows (one thread each,
+    ``recommended_matching_workers``) already fill the cores, else ``None`` (leave OpenCV's default).
+
+    Two DIS flows at once, each splitting its work over OpenCV's one shared thread pool, took ~12 % longer per flow
+    than two single-threaded ones on 2 cores (README "Speed"). Process-wide: set it where the process only replays.
+    """
+    cores = cpu_count or os.cpu_count() or 1
+    if isinstance(model.flowNet, DISMatcher) and recommended_matching_workers(model, cores) >= cores:
+        return 1
+    return None
 
 
 _Admitted = Union["Future[MatchedPair]", None, InputError]

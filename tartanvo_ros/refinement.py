@@ -89,14 +89,22 @@ def correspondences_from_flow(flow_quarter_px: FloatArray, k: Intrinsics, stride
     return Correspondences(x1[keep], x2[keep], 0.5 * (k.fx + k.fy))
 
 
+SampsonTerms = Tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+"""``E x1``, ``E^T x2`` (both (3, N)), the epipolar numerator ``x2^T E x1`` and the Sampson denominator (squared)."""
+
+
 def sampson_distances(c: Correspondences, T_prev_curr: FloatArray) -> FloatArray:
     """Signed Sampson distance (pixels) of every correspondence under the motion ``T_prev_curr``."""
-    _, _, num, s = _sampson_terms(c, _essential(T_prev_curr))
+    return _distances(c, _sampson_terms(c, _essential(T_prev_curr)))
+
+
+def _distances(c: Correspondences, terms: SampsonTerms) -> FloatArray:
+    _, _, num, s = terms
     return np.asarray(num / np.sqrt(s) * c.focal_px, dtype=np.float64)
 
 
-def _sampson_terms(c: Correspondences, e: FloatArray) -> "tuple[FloatArray, FloatArray, FloatArray, FloatArray]":
-    """``E x1``, ``E^T x2`` (both (3, N)), the epipolar numerator ``x2^T E x1`` and the Sampson denominator (squared, >= 1e-18)."""
+def _sampson_terms(c: Correspondences, e: FloatArray) -> SampsonTerms:
+    """The ``SampsonTerms`` of the essential matrix ``e`` (denominator clamped to >= 1e-18)."""
     ex1 = e @ c.x1_t
     etx2 = e.T @ c.x2_t
     num = np.einsum("ij,ij->j", c.x2_t, ex1)
@@ -147,12 +155,13 @@ def _essential_jacobian(rotation: FloatArray, t: FloatArray, basis: FloatArray) 
     return d_e
 
 
-def _residual_and_jacobian(c: Correspondences, T: FloatArray, basis: FloatArray) -> "tuple[FloatArray, FloatArray]":
-    """Sampson distances (N,) (px, signed) at ``T`` and their analytic derivative (5, N) in ``_compose``'s parameters.
+def _jacobian(c: Correspondences, T: FloatArray, basis: FloatArray, terms: SampsonTerms) -> FloatArray:
+    """Analytic derivative (5, N) of the Sampson distances (px) at ``T`` in ``_compose``'s parameters, from the
+    ``SampsonTerms`` at ``T`` (computed once per candidate, for its cost).
 
     With ``D = dE/dp``: ``d num = x2^T D x1`` and ``d s = 2 sum_{j<2} ((E x1)_j (D x1)_j + (E^T x2)_j (D^T x2)_j)``.
     """
-    ex1, etx2, num, s = _sampson_terms(c, _essential(T))
+    ex1, etx2, num, s = terms
     d_e = _essential_jacobian(T[:3, :3], T[:3, 3], basis)  # (p, j, k)
     dnum = d_e.reshape(5, 9) @ c.outer_t  # (5, N)
     dx1 = d_e[:, :2, :].transpose(1, 0, 2).reshape(10, 3) @ c.x1_t  # row 5 j + p: (D_p x1)_j, j < 2
@@ -160,29 +169,31 @@ def _residual_and_jacobian(c: Correspondences, T: FloatArray, basis: FloatArray)
     ds = 2.0 * (ex1[0] * dx1[:5] + ex1[1] * dx1[5:] + etx2[0] * dtx2[:5] + etx2[1] * dtx2[5:])
     d = np.sqrt(s)
     jac = dnum / d - (num / (2.0 * s * d)) * ds
-    return num / d * c.focal_px, jac * c.focal_px
+    return jac * c.focal_px
 
 
 def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "tuple[FloatArray, FloatArray]":
     """IRLS Gauss-Newton from ``T_start`` (unit translation) with the analytic Jacobian; returns (T, residuals px)."""
     current = T_start
-    residual = sampson_distances(c, current)
+    terms = _sampson_terms(c, _essential(current))
+    residual = _distances(c, terms)
     cost = _robust_cost(residual)
     for _ in range(iterations):
         rotation, t = current[:3, :3], current[:3, 3]
         basis = _tangent_basis(t)
-        _, jac = _residual_and_jacobian(c, current, basis)
+        jac = _jacobian(c, current, basis, terms)
         weights = 1.0 / (1.0 + (residual / CAUCHY_SCALE_PX) ** 2)
         jw = jac * weights
         hessian = jw @ jac.T + 1e-9 * np.eye(5)
         delta = -np.linalg.solve(hessian, jw @ residual)
         candidate = _compose(rotation, t, delta, basis)
-        cand_res = sampson_distances(c, candidate)
+        cand_terms = _sampson_terms(c, _essential(candidate))
+        cand_res = _distances(c, cand_terms)
         cand_cost = _robust_cost(cand_res)
         if not np.all(np.isfinite(cand_res)) or cand_cost >= cost:
             break
         converged = cost - cand_cost < CONVERGED_COST_FRACTION * cost
-        current, residual, cost = candidate, cand_res, cand_cost
+        current, terms, residual, cost = candidate, cand_terms, cand_res, cand_cost
         if converged:
             break
     return current, residual

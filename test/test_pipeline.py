@@ -267,6 +267,15 @@ def test_recommended_threads_follow_the_matcher(random_model):
     assert recommended_torch_threads(build_model(ModelMetadata(matcher="network", pose_width=0.25)), cpu_count=8) == 8
 
 
+def test_recommended_opencv_threads(random_model):
+    from tartanvo_ros.pipeline import MAX_DIS_WORKERS, recommended_opencv_threads
+
+    # one single-threaded DIS flow per core while they fill the cores; beyond MAX_DIS_WORKERS cores, OpenCV's default
+    assert [recommended_opencv_threads(random_model, n) for n in (1, 2, MAX_DIS_WORKERS)] == [1, 1, 1]
+    assert recommended_opencv_threads(random_model, MAX_DIS_WORKERS + 1) is None
+    assert recommended_opencv_threads(build_model(ModelMetadata(matcher="network", pose_width=0.25)), 2) is None
+
+
 def test_precision_is_checked(random_model):
     with pytest.raises(InputError, match="precision"):
         PipelineConfig(precision="fp16")

@@ -121,14 +121,14 @@ def test_refinement_keeps_the_better_of_several_starts():
 
 
 def test_sampson_jacobian_matches_finite_differences_of_the_motion_update():
-    from tartanvo_ros.refinement import _compose, _residual_and_jacobian, _tangent_basis
+    from tartanvo_ros.refinement import _compose, _essential, _jacobian, _sampson_terms, _tangent_basis
 
     rng = np.random.default_rng(5)
     c = correspondences_from_flow(exact_quarter_flow(TRUTH) + rng.normal(0, 1.0, (2, 112, 160)), K, stride=8)
     T = motion([0.5, 1.0, -0.3], [0.2, 0.1, 1.0])
     basis = _tangent_basis(T[:3, 3])
-    residual, jac = _residual_and_jacobian(c, T, basis)
-    np.testing.assert_allclose(residual, sampson_distances(c, T), atol=1e-9)
+    residual = sampson_distances(c, T)
+    jac = _jacobian(c, T, basis, _sampson_terms(c, _essential(T)))
     assert jac.shape == (5, len(residual))
     h = 1e-7
     for j in range(5):

@@ -28,6 +28,7 @@ import torch.nn.functional as F
 
 from .correlation import MAX_DISPLACEMENT, correlation
 from . import winograd
+from .derived import DerivedWeights
 from .fastops import (
     conv3x3_few_outputs,
     conv3x3_few_outputs_padded,
@@ -87,11 +88,7 @@ def warp(x: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
     return out * (mask >= 0.9999).to(x.dtype)
 
 
-def _clear_winograd_kernels(module: "PWCDCNet", *_: object) -> None:
-    module._winograd_kernels.clear()
-
-
-class PWCDCNet(nn.Module):
+class PWCDCNet(DerivedWeights):
     """PWC-DC matching network; ``forward(im1, im2)`` with (B, 3, H, W) inputs, H and W multiples of 64."""
 
     def __init__(
@@ -144,15 +141,6 @@ class PWCDCNet(nn.Module):
         self.dc_conv5 = _conv(96, 64, dilation=16)
         self.dc_conv6 = _conv(64, 32, dilation=1)
         self.dc_conv7 = _predict_flow(32)
-        # Transformed kernels of the Winograd path, by layer name: (weight storage, weight version, kernels);
-        # cleared on loading and on device/dtype moves, which is what changes weights made in inference mode
-        # (inference tensors have no version counter).
-        self._winograd_kernels: Dict[str, Tuple[int, int, torch.Tensor]] = {}
-        self._register_load_state_dict_pre_hook(_clear_winograd_kernels, with_module=True)
-
-    def _apply(self, fn, recurse=True):  # type: ignore[no-untyped-def]
-        self._winograd_kernels.clear()
-        return super()._apply(fn, recurse)
 
     def encode(self, image: torch.Tensor) -> Pyramid:
         """Feature pyramid of one batch of images (B, 3, H, W), BGR in [0, 1]."""
@@ -227,12 +215,7 @@ class PWCDCNet(nn.Module):
     def _winograd_weight(self, name: str) -> Tuple[torch.Tensor, torch.Tensor]:
         """Transformed kernels and bias of the 3x3 convolution ``name`` (cached while its weights are unchanged)."""
         conv = getattr(self, name)[0]
-        key = (conv.weight.data_ptr(), conv.weight._version if not conv.weight.is_inference() else -1)
-        cached = self._winograd_kernels.get(name)
-        if cached is None or cached[:2] != key:
-            cached = (*key, winograd.transform_weight(conv.weight))
-            self._winograd_kernels[name] = cached
-        return cached[2], conv.bias
+        return self.derived(name, conv.weight, winograd.transform_weight), conv.bias
 
     def _dense_block_winograd(
         self, level: int, parts: List[torch.Tensor], transform_all: bool

@@ -7,11 +7,13 @@ Layer names match ``flowPoseNet.*`` of the published checkpoint. ``width`` scale
 """
 from __future__ import annotations
 
-from typing import Optional
+from typing import Callable, Optional
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+from .derived import DerivedWeights
 
 POSE_STD = (0.13, 0.13, 0.13, 0.013, 0.013, 0.013)
 """Multiply the network's output by this to get translation (direction) and rotation vector (rad)."""
@@ -27,6 +29,15 @@ def _conv_relu(cin: int, cout: int, stride: int) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(cin, cout, kernel_size=3, stride=stride, padding=1), nn.ReLU(inplace=True))
 
 
+ConvFn = Callable[[nn.Conv2d, torch.Tensor], torch.Tensor]
+"""How a block applies one of its convolutions: ``fn(conv, x)``."""
+
+
+def _conv(conv: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
+    """``conv(x)`` without ``nn.Module.__call__`` (a few us a call; this network makes ~150 calls on small maps)."""
+    return F.conv2d(x, conv.weight, conv.bias, conv.stride, conv.padding)
+
+
 def _linear_relu(cin: int, cout: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(cin, cout), nn.ReLU(inplace=True))
 
@@ -40,18 +51,24 @@ class BasicBlock(nn.Module):
         self.conv2 = nn.Conv2d(cout, cout, kernel_size=3, stride=1, padding=1)
         self.downsample = downsample
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        out = self.conv2(self.conv1(x))
-        identity = x if self.downsample is None else self.downsample(x)
-        return F.relu(out + identity)
+    def forward(self, x: torch.Tensor, conv: ConvFn = _conv) -> torch.Tensor:
+        out = conv(self.conv2, conv(self.conv1[0], x).relu_())
+        identity = x if self.downsample is None else conv(self.downsample, x)
+        return out.add_(identity).relu_()
 
 
 def _scaled(channels: int, width: float) -> int:
     return max(8, int(round(channels * width)))
 
 
-class VOFlowRes(nn.Module):
-    """The pose network. ``width`` = 1.0 reproduces the published layer shapes."""
+class VOFlowRes(DerivedWeights):
+    """The pose network. ``width`` = 1.0 reproduces the published layer shapes.
+
+    CPU inference (gradients off) runs channels-last, with channels-last copies of the kernels kept (``derived``):
+    PyTorch's convolutions are faster that way on these small maps (width 0.25: 2.8 against 4.1 ms a pair on one
+    core, README "Speed"). Training keeps the default layout (torch 2.13's CPU backward crashed on this network
+    channels-last).
+    """
 
     def __init__(self, width: float = 1.0, in_channels: int = 4) -> None:
         super().__init__()
@@ -71,6 +88,10 @@ class VOFlowRes(nn.Module):
         self.voflow_trans = nn.Sequential(_linear_relu(fc_in, 128), _linear_relu(128, 32), nn.Linear(32, 3))
         self.voflow_rot = nn.Sequential(_linear_relu(fc_in, 128), _linear_relu(128, 32), nn.Linear(32, 3))
 
+    def _conv_channels_last(self, conv: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
+        weight = self.derived(conv, conv.weight, lambda w: w.contiguous(memory_format=torch.channels_last))
+        return F.conv2d(x, weight, conv.bias, conv.stride, conv.padding)
+
     @staticmethod
     def _make_layer(cin: int, cout: int, blocks: int) -> nn.Sequential:
         downsample = nn.Conv2d(cin, cout, kernel_size=1, stride=2)
@@ -84,8 +105,13 @@ class VOFlowRes(nn.Module):
             raise ValueError(
                 f"VOFlowRes needs (B, {self.firstconv[0][0].in_channels}, {INPUT_HEIGHT}, {INPUT_WIDTH}), got {tuple(x.shape)}"
             )
-        x = self.firstconv(x)
+        conv: ConvFn = _conv
+        if x.device.type == "cpu" and not torch.is_grad_enabled():
+            x, conv = x.contiguous(memory_format=torch.channels_last), self._conv_channels_last
+        for conv_relu in self.firstconv:
+            x = conv(conv_relu[0], x).relu_()
         for i in range(1, len(_BLOCKS) + 1):
-            x = getattr(self, f"layer{i}")(x)
+            for block in getattr(self, f"layer{i}"):
+                x = block.forward(x, conv)  # forward, not __call__: see _conv
         x = x.flatten(1)
         return torch.cat((self.voflow_trans(x), self.voflow_rot(x)), dim=1)
