@@ -22,8 +22,14 @@ from msg_adapters.errors import CameraInfoError, ImageLayoutError, MessageFieldE
 
 FloatArray = npt.NDArray[np.float64]
 
-DISTORTION_COEFFICIENTS: dict[str, int] = {"plumb_bob": 5, "rational_polynomial": 8, "equidistant": 4}
-"""Supported ``distortion_model`` values and their number of ``D`` coefficients (plus ``""``/``"none"``: no D)."""
+DISTORTION_COEFFICIENTS: dict[str, tuple[int, ...]] = {
+    "plumb_bob": (4, 5),
+    "rational_polynomial": (8, 12, 14),
+    "equidistant": (4,),
+}
+"""Supported ``distortion_model`` values and the numbers of ``D`` coefficients each accepts, in OpenCV's order
+(plus ``""``/``"none"``: no D). ``plumb_bob``: k1 k2 p1 p2 [k3]; ``rational_polynomial``: k1 k2 p1 p2 k3 k4 k5 k6
+[s1 s2 s3 s4 [tau_x tau_y]] (drivers such as depthai-ros publish all 14); ``equidistant``: k1 k2 k3 k4."""
 _NO_DISTORTION = ("", "none")
 _ORTHONORMAL_TOL = 1e-4
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
@@ -242,6 +248,8 @@ class CameraModel:
         new_p = np.ascontiguousarray(self.P[:, :3])
         if self.distortion_model == "equidistant":
             out = cv2.fisheye.undistortPoints(src, self.K, self.D, R=self.R, P=new_p, criteria=_UNDISTORT_CRITERIA)
+        elif hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x exports the overload with criteria under this name
+            out = cv2.undistortPointsIter(src, self.K, self.D, self.R, new_p, _UNDISTORT_CRITERIA)
         else:
             out = cv2.undistortPoints(src, self.K, self.D, R=self.R, P=new_p, criteria=_UNDISTORT_CRITERIA)
         return np.asarray(out, dtype=np.float64).reshape(-1, 2)
@@ -262,8 +270,9 @@ def _distortion(msg: object) -> tuple[str, FloatArray]:
     if expected is None:
         supported = ", ".join([*DISTORTION_COEFFICIENTS, "none"])
         raise CameraInfoError(f"unknown CameraInfo.distortion_model {model!r}; supported: {supported}")
-    if d.size != expected:
-        raise CameraInfoError(f"distortion_model {model!r} needs {expected} coefficients in d, got {d.size}")
+    if d.size not in expected:
+        sizes = " or ".join(str(n) for n in expected)
+        raise CameraInfoError(f"distortion_model {model!r} needs {sizes} coefficients in d, got {d.size}")
     return model, d.copy()
 
 

@@ -138,8 +138,9 @@ def _is_bigendian(msg: object) -> bool:
 def image_to_numpy(msg: object) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
     """Pixels of a ``sensor_msgs/Image`` as ``(H, W)`` or ``(H, W, C)`` uint8/uint16, honouring ``step`` padding.
 
-    Zero-copy: the result is a view of ``msg.data`` (read-only if ``data`` is ``bytes``) unless ``data`` is a list or
-    16-bit data has the non-native byte order (then it is byte-swapped into a new native-endian array).
+    Zero-copy: the result is a view of ``msg.data`` (read-only if ``data`` is ``bytes``) unless ``data`` is a list,
+    16-bit data has the non-native byte order (then it is byte-swapped into a new native-endian array) or an odd
+    ``step`` (then it is copied into an aligned array OpenCV accepts).
     """
     info = encoding_info(get_field(msg, "encoding"))
     height = get_int_field(msg, "height")
@@ -166,6 +167,8 @@ def image_to_numpy(msg: object) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16
     pixels: np.ndarray[Any, Any] = np.ndarray(shape, dtype=dtype, buffer=data, strides=strides)
     if not dtype.isnative:
         return pixels.astype(np.uint16)
+    if step % bpc:  # 16-bit rows at odd byte offsets: OpenCV rejects such views ("Step must be a multiple of esz1")
+        return np.ascontiguousarray(pixels)
     return pixels
 
 

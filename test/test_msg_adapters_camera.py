@@ -127,8 +127,16 @@ def test_no_distortion(flavor: str, model_name: str, d: list[float]) -> None:
     assert model.rectify_image(image) is image
 
 
-def test_rational_polynomial(flavor: str) -> None:
-    d = [-0.3, 0.1, 1e-4, -2e-4, 0.0, 0.05, -0.02, 0.01]
+@pytest.mark.parametrize(
+    "d",
+    [
+        [-0.3, 0.1, 1e-4, -2e-4, 0.0, 0.05, -0.02, 0.01],
+        [-0.3, 0.1, 1e-4, -2e-4, 0.0, 0.05, -0.02, 0.01, 1e-3, -1e-3, 5e-4, 2e-4],  # + thin prism
+        [-0.3, 0.1, 1e-4, -2e-4, 0.0, 0.05, -0.02, 0.01, 1e-3, -1e-3, 5e-4, 2e-4, 0.01, -0.02],  # + tilt (depthai-ros)
+    ],
+    ids=["8", "12", "14"],
+)
+def test_rational_polynomial(flavor: str, d: list[float]) -> None:
     model = CameraModel.from_camera_info(camera_info(flavor, distortion_model="rational_polynomial", d=d))
     k = model.K
     points = grid_points(k, 752, 480, margin=40.0)
@@ -165,6 +173,13 @@ def test_plumb_bob_points_land_on_pinhole_positions(flavor: str) -> None:
     distorted, _ = cv2.projectPoints(points, np.zeros(3), np.zeros(3), k, model.D)
     undistorted = model.undistort_points(distorted.reshape(-1, 2))
     assert np.max(np.abs(undistorted - pinhole(points, k))) < 0.05
+
+
+def test_plumb_bob_with_four_coefficients_equals_five_with_zero_k3(flavor: str) -> None:
+    four = CameraModel.from_camera_info(camera_info(flavor, d=D_PLUMB[:4]))
+    five = CameraModel.from_camera_info(camera_info(flavor, d=[*D_PLUMB[:4], 0.0]))
+    for a, b in zip(four.rectification_maps, five.rectification_maps):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_plumb_bob_with_rotation_and_new_p(flavor: str) -> None:
@@ -267,7 +282,8 @@ def test_from_intrinsics_errors(args: tuple[Any, ...], match: str) -> None:
         ({"k": [1.0, 0, 1, 0, 1, 1, 0, 0, 2]}, r"k last row must be \[0, 0, 1\]"),
         ({"p": [1.0, 0, 1, 0, 0, 0.0, 1, 0, 0, 0, 1, 0]}, r"p focal lengths .* fy=0.0"),
         ({"distortion_model": "kannala_brandt"}, r"unknown .*'kannala_brandt'; supported: plumb_bob, rational_polynomial, equidistant, none"),
-        ({"d": [0.1, 0.2, 0.0, 0.0]}, "'plumb_bob' needs 5 coefficients in d, got 4"),
+        ({"d": [0.1, 0.2, 0.0]}, "'plumb_bob' needs 4 or 5 coefficients in d, got 3"),
+        ({"distortion_model": "rational_polynomial"}, "'rational_polynomial' needs 8 or 12 or 14 coefficients in d, got 5"),
         ({"distortion_model": "equidistant"}, "'equidistant' needs 4 coefficients in d, got 5"),
         ({"distortion_model": "", "d": [0.1]}, "is '' but d is nonzero"),
         ({"d": [0.1, float("inf"), 0, 0, 0]}, "d must be finite"),

@@ -90,6 +90,7 @@ def test_round_trip_every_encoding(image_type: Any, encoding: str, extra_step: i
     np.testing.assert_array_equal(
         back, reference_decode(encoding, 5, 6, step, bytes(msg.data), bool(msg.is_bigendian))
     )
+    cv2.resize(back, (3, 2))  # OpenCV accepts the layout (16-bit rows at an odd step are copied, not viewed)
 
 
 class SpyImage(RclpyImage):  # type: ignore[misc]
