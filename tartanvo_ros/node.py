@@ -47,7 +47,7 @@ from .geometry import make_transform, matrix_from_quat_xyzw, rotvec_from_matrix
 from .node_camera import CameraState, FrameRejected
 from .node_covariance import CovarianceParams, inflation, propagate_pose_covariance, step_covariance, twist_covariance
 from .node_diagnostics import ERROR, OK, WARN, NodeStats, key_values
-from .node_params import PARAMS, ConfigError, NodeConfig, ParamSpec, config_from_values
+from .node_params import PARAMS, SPECS, ConfigError, NodeConfig, ParamSpec, config_from_values
 from .node_queue import LatestSlot
 from .node_scale import ScaleSource, ScaleUnavailable
 from .runtime import keep_freed_memory
@@ -148,6 +148,7 @@ class TartanVONode(Node):
         self._extrinsic_resolved = False
         self._state_lock = threading.Lock()
         self._generation = 0
+        self._camera_epoch = 0  # bumped (state lock held) after each camera model change that restarts pairing
         self._slot: LatestSlot[Image] = LatestSlot()
         self._path: Deque[PoseStamped] = deque(maxlen=self._config.path_max_length)
         self._create_interfaces(self._config)
@@ -203,15 +204,20 @@ class TartanVONode(Node):
         self.create_timer(config.diagnostics_period_s, self._publish_diagnostics)
         self._tf_broadcaster = tf2_ros.TransformBroadcaster(self) if tf2_ros and config.publish_tf else None
         self._tf_buffer = None
+        self._tf_listener: Optional[Any] = None
         if tf2_ros and config.use_tf_extrinsic:
             self._tf_buffer = tf2_ros.Buffer()
-            self._tf_listener = tf2_ros.TransformListener(self._tf_buffer, self, spin_thread=True)
+            # no spin thread: the executor spinning this node already serves the listener's subscriptions
+            self._tf_listener = tf2_ros.TransformListener(self._tf_buffer, self, spin_thread=False)
 
     # ---- parameters --------------------------------------------------------------------------------------
     def _on_set_parameters(self, params: List[Parameter]) -> SetParametersResult:
-        """Reject a change unless the resulting full configuration is valid (reason in the result)."""
+        """Reject a change unless the resulting full configuration is valid (reason in the result).
+
+        Only the node's own parameters are checked; rclpy's (e.g. ``use_sim_time``) are left to rclpy.
+        """
         values = self._param_values()
-        values.update({p.name: p.value for p in params})
+        values.update({p.name: p.value for p in params if p.name in SPECS})
         try:
             config_from_values(values)
         except ConfigError as exc:
@@ -236,16 +242,24 @@ class TartanVONode(Node):
             self._stats.drop("stale")
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
+        """Take a CameraInfo; a changed one (new model, not the first) restarts pairing: frames prepared under the
+        old model are never paired with frames prepared under the new one."""
+        had_model = self._camera.has_camera_info
         try:
             rebuilt = self._camera.update_camera_info(msg)
         except (CameraInfoError, MessageFieldError) as exc:
             self._drop("bad_camera_info", f"CameraInfo rejected (the last valid one stays in use): {exc}")
             return
         if rebuilt:
+            if had_model:
+                with self._state_lock:  # after the model is replaced: see _admit_and_match
+                    self._camera_epoch += 1
+                    self._restart_pairing(self._generation)
             self._stats.camera_model_built()
             self.get_logger().info(
                 f"camera model from CameraInfo: {msg.width}x{msg.height}, distortion {msg.distortion_model or 'none'}, "
                 f"{'input treated as rectified' if self._camera.already_rectified else 'undistorted when needed'}"
+                + ("; pairing restarts" if had_model else "")
             )
 
     def _watch_latched_camera_info(self) -> None:
@@ -331,9 +345,10 @@ class TartanVONode(Node):
         """Decode, rectify, admit and match one frame; every failure becomes a counted, throttled drop."""
         try:
             stamp_ns = self._stamp_of(msg)
+            camera_epoch = self._camera_epoch  # read before the model is: a newer model gives a newer epoch
             frame, k = self._camera.prepare(self._decode(msg))
             self._resolve_extrinsic(msg.header.frame_id)
-            return self._admit_and_match(frame, k, stamp_ns)
+            return self._admit_and_match(frame, k, stamp_ns, camera_epoch)
         except FrameRejected as exc:
             self._drop(exc.reason, str(exc))
             return None
@@ -354,13 +369,18 @@ class TartanVONode(Node):
         except (ImageLayoutError, MessageFieldError) as exc:
             raise FrameRejected("bad_image", str(exc)) from exc
 
-    def _admit_and_match(self, frame: Any, k: Any, stamp_ns: int) -> Optional[_MotionJob]:
+    def _admit_and_match(self, frame: Any, k: Any, stamp_ns: int, camera_epoch: int) -> Optional[_MotionJob]:
         """Pair the frame with the previous one (in order, under the state lock), then compute the flow outside it.
 
-        Returns the job for the motion thread, or None when the frame starts a pair (first frame, restart).
+        Returns the job for the motion thread, or None when the frame starts a pair (first frame, restart) or was
+        prepared before the camera model changed (``camera_epoch`` outdated: not admitted, as if the restart came
+        after it).
         """
         start = time.perf_counter()
         with self._state_lock:
+            if camera_epoch != self._camera_epoch:
+                self._stats.processed((time.perf_counter() - start) * 1e3)
+                return None
             last = self._last_stamp_ns
             if last is not None and stamp_ns <= last:
                 raise FrameRejected("bad_stamp", f"stamp {stamp_ns} ns is not after the previous frame's {last} ns")
@@ -414,7 +434,14 @@ class TartanVONode(Node):
             self._stats.processed(estimate.inference_ms)
             if job.generation != self._generation:
                 return  # reset (service or failure) while the pair was in flight: not part of the new trajectory
-            self._publish_motion(estimate, job.step_m, job.dt_ns, job.stamp_ns)
+            try:
+                self._publish_motion(estimate, job.step_m, job.dt_ns, job.stamp_ns)
+            except FrameRejected:
+                raise
+            except Exception:
+                if self.context.ok():
+                    raise
+                # the context was shut down (SIGINT) while the pair was in flight: nowhere to publish, not a drop
 
     def _publish_motion(self, est: MotionEstimate, step_m: float, dt_ns: int, stamp_ns: int) -> None:
         """Integrate one step; publish odom/pose/path/TF only if everything is finite (else roll back)."""
@@ -495,6 +522,8 @@ class TartanVONode(Node):
         self._slot.close()  # the matching thread ends, then the motion thread after the pairs already matched
         if self._motion_worker.is_alive():
             self._motion_worker.join()
+        if self._tf_listener is not None and hasattr(self._tf_listener, "unregister"):
+            self._tf_listener.unregister()
         super().destroy_node()
 
 

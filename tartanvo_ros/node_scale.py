@@ -53,7 +53,10 @@ class ScaleSource:
         """Store the speed (m/s) of a velocity measurement stamped ``stamp_ns``; returns a reason if rejected."""
         if not all(math.isfinite(v) for v in linear_xyz):
             return f"velocity {list(linear_xyz)} m/s is not finite"
-        self._speed = (math.sqrt(sum(v * v for v in linear_xyz)), int(stamp_ns))
+        speed = math.sqrt(sum(v * v for v in linear_xyz))
+        if not math.isfinite(speed):
+            return f"speed |{list(linear_xyz)}| m/s is not finite"
+        self._speed = (speed, int(stamp_ns))
         return None
 
     def step_m(self, dt_ns: int, image_stamp_ns: int, now_ns: int) -> float:

@@ -25,8 +25,13 @@ class SpinThread:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def _run(self) -> None:
-        while not self._stop.is_set() and self._executor.context.ok():
-            self._executor.spin_once(timeout_sec=SPIN_STEP_S)
+        from rclpy.executors import ExternalShutdownException  # here: the module imports without rclpy
+
+        try:
+            while not self._stop.is_set() and self._executor.context.ok():
+                self._executor.spin_once(timeout_sec=SPIN_STEP_S)
+        except ExternalShutdownException:  # the context was shut down during the wait (e.g. rclpy's SIGINT handler)
+            pass
 
     def start(self) -> None:
         self._thread.start()

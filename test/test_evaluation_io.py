@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from evaluation_helpers import random_walk
 
+from tartanvo_ros.evaluation.errors import StampRangeError
 from tartanvo_ros.evaluation.io import (
     ns_to_seconds_str,
     read_euroc_groundtruth,
@@ -125,3 +126,23 @@ def test_write_json_rejects_nan_and_is_atomic(tmp_path: Path) -> None:
     with pytest.raises(ValueError):
         write_json(tmp_path / "m.json", {"a": float("nan")})
     assert [p.name for p in tmp_path.iterdir()] == ["m.json"]
+
+
+def test_out_of_range_stamps_name_the_line_and_nanoseconds(tmp_path: Path) -> None:
+    """A TUM file with nanosecond stamps (or a KITTI times file, a EuRoC csv beyond int64) is refused clearly."""
+    tum = tmp_path / "ns.tum"
+    tum.write_text("1403715523.912143104 0 0 0 0 0 0 1\n1403715524912143104 0 0 0 0 0 0 1\n")
+    with pytest.raises(StampRangeError, match=r"ns\.tum:2: time 1403715524912143104 s is out of range .*looks like nanoseconds"):
+        read_tum(tum)
+    with pytest.raises(StampRangeError, match="out of range") as info:
+        seconds_to_ns("-1e12")
+    assert "nanoseconds, but" not in str(info.value)  # far out, but not a plausible nanosecond stamp either
+    (tmp_path / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n")
+    (tmp_path / "times.txt").write_text("1.5e18\n")
+    with pytest.raises(StampRangeError, match=r"times\.txt:1: .*looks like nanoseconds"):
+        read_kitti(tmp_path / "poses.txt", times_path=tmp_path / "times.txt")
+    csv = tmp_path / "data.csv"
+    csv.write_text("#timestamp,x,y,z,qw,qx,qy,qz\n99999999999999999999,0,0,0,1,0,0,0\n")
+    with pytest.raises(StampRangeError, match=r"data\.csv:2: timestamp 99999999999999999999 ns is out of range"):
+        read_euroc_groundtruth(csv)
+    assert isinstance(StampRangeError("x"), ValueError)

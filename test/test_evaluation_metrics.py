@@ -13,6 +13,7 @@ from evaluation_helpers import assert_matches_evo, evo_scores, noisy, random_wal
 from evo.core import sync
 
 from tartanvo_ros.evaluation.association import associate, interpolate_reference, match_nearest
+from tartanvo_ros.evaluation.errors import DegeneratePointSetError
 from tartanvo_ros.evaluation.evaluate import evaluate_metrics
 from tartanvo_ros.evaluation.io import read_tum, write_tum
 from tartanvo_ros.evaluation.metrics import (
@@ -86,6 +87,19 @@ def test_umeyama_recovers_similarity_and_rejects_degenerate() -> None:
     line = np.outer(np.arange(10.0), [1.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="degenerate"):
         umeyama_alignment(line, line, with_scale=True)
+
+
+def test_umeyama_names_the_degenerate_point_set() -> None:
+    """A stationary or collinear estimate gets its own error type, saying which set and how (not a bare ValueError)."""
+    spread = np.random.default_rng(4).normal(size=(10, 3))
+    line = np.outer(np.arange(10.0), [1.0, 2.0, 0.5])
+    still = np.tile([1.0, 2.0, 3.0], (10, 1))
+    with pytest.raises(DegeneratePointSetError, match="the source points are all at one point") as info:
+        umeyama_alignment(still, spread, with_scale=True)
+    assert (info.value.source_spread, info.value.target_spread) == ("all at one point", None)
+    with pytest.raises(DegeneratePointSetError, match="the target points are all on one line") as info:
+        umeyama_alignment(spread, line, with_scale=False)
+    assert (info.value.source_spread, info.value.target_spread) == (None, "all on one line")
 
 
 def straight_line(count: int, step_m: float, yaw_rate_rad: float = 0.0) -> np.ndarray:

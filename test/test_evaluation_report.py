@@ -66,3 +66,14 @@ def test_summary_lists_metrics_with_units() -> None:
     assert f"| ATE RMSE, Sim(3) aligned (m) | {metrics['ate_sim3_rmse_m']:.3f} |" in md
     assert f"| KITTI t_rel (%) | {metrics['t_rel_pct']:.2f} |" in md
     assert "| KITTI t_rel (%) | n/a |" in summary_markdown({**metrics, "t_rel_pct": None}, "short path")
+
+
+def test_unscored_runs_show_not_applicable() -> None:
+    """A run without ground truth (counts and runtime only) is neither a failure nor a value: ``n/a (not scored)``."""
+    ok = {"frames_associated": 500, "coverage": 0.99, "tracking_rate": 0.95, "ate_sim3_rmse_m": 0.5}
+    unscored = {"frames_total": 12, "frames_tracked": 12, "runtime_s": 1.0}
+    assert failure_reason(unscored) is None
+    md = comparison_markdown({"a": {"s1": ok, "s2": unscored}, "b": {"s1": unscored}}, keys=("ate_sim3_rmse_m",))
+    rows = table_rows(md, "ATE RMSE, Sim(3) aligned (m)")
+    assert rows[1] == ["s1", "**0.500**", "n/a (not scored)"]
+    assert rows[2] == ["s2", "n/a (not scored)", "x (no result)"]

@@ -88,6 +88,32 @@ def test_camera_model_rebuilt_only_when_camera_info_changes(make_graph, frames):
     assert g.counter("camera_model_builds") == 2
 
 
+def test_changed_camera_info_restarts_pairing(make_graph, frames):
+    """A rebuilt camera model restarts pairing: no odometry for the pair spanning the change, nor for a pair whose
+    first frame was prepared under the old model while the change landed; the pairs after it are published."""
+    g = make_graph()
+    run_frames(g, frames[:3])
+    g.info_pub.publish(camera_info_msg(T0_NS, fx=300.0))
+    wait_until(lambda: g.counter("camera_model_builds") == 2, 5.0, "the changed CameraInfo")
+    run_frames(g, frames[3:5], start=3, received_before=3, with_info=False)
+    odom = wait_odom(g, 3)
+    assert [stamp_of(m) for m in odom] == [T0_NS + i * DT_NS for i in (1, 2, 4)]  # not pair (2, 3)
+    real_prepare = g.node._camera.prepare
+
+    def prepare_then_change(image: Any) -> Any:
+        out = real_prepare(image)  # under fx=300
+        g.node._camera.prepare = real_prepare
+        g.node._on_camera_info(camera_info_msg(T0_NS, fx=250.0))  # lands before the frame is admitted
+        return out
+
+    g.node._camera.prepare = prepare_then_change
+    run_frames(g, frames[5:6], start=5, received_before=5, with_info=False)
+    run_frames(g, frames[3:5], start=6, received_before=6, with_info=False)
+    odom = wait_odom(g, 4)
+    assert g.counter("camera_model_builds") == 3
+    assert [stamp_of(m) for m in odom] == [T0_NS + i * DT_NS for i in (1, 2, 4, 7)]  # not pair (5, 6)
+
+
 def test_latched_camera_info_published_once_before_the_node_starts(make_graph, frames):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -135,6 +161,17 @@ def test_parameter_changes_are_validated(make_graph):
     bad = g2.node.set_parameters([Parameter("fixed_step_m", value=0.0)])[0]  # would leave fixed without a value
     assert not bad.successful and "exactly one" in bad.reason
     assert g2.node._scale.fixed_step_m == 0.2
+
+
+def test_builtin_parameters_are_not_rejected_as_unknown(make_graph):
+    from rclpy.parameter import Parameter
+
+    g = make_graph()
+    results = g.node.set_parameters([Parameter("use_sim_time", value=True), Parameter("use_sim_time", value=False)])
+    assert [r.successful for r in results] == [True, True], [r.reason for r in results]
+    assert g.node.get_parameter("use_sim_time").value is False
+    mixed = g.node.set_parameters_atomically([Parameter("use_sim_time", value=True), Parameter("odom_frame", value="/odom")])
+    assert not mixed.successful and "odom_frame" in mixed.reason  # the node's own parameters are still checked
 
 
 @pytest.mark.parametrize(
@@ -420,9 +457,15 @@ class _FakeTf2:
             tf.transform.rotation.x, tf.transform.rotation.y, tf.transform.rotation.z, tf.transform.rotation.w = q
             return tf
 
+    listeners: list = []
+
     class TransformListener:
         def __init__(self, buffer: Any, node: Any, spin_thread: bool = False) -> None:
-            self.buffer = buffer
+            self.buffer, self.spin_thread, self.unregistered = buffer, spin_thread, False
+            _FakeTf2.listeners.append(self)
+
+        def unregister(self) -> None:
+            self.unregistered = True
 
     class TransformBroadcaster:
         def __init__(self, node: Any) -> None:
@@ -453,6 +496,26 @@ def test_tf_extrinsic_lookup_and_broadcast_when_tf2_ros_is_importable(make_graph
     tf = _FakeTf2.sent[0]
     assert (tf.header.frame_id, tf.child_frame_id) == ("odom", "base_link")
     assert (tf.transform.translation.x, tf.transform.translation.y) == pytest.approx((p.x, p.y))
+
+
+def test_tf_listener_leaves_spinning_to_the_executor_and_is_unregistered(checkpoint, monkeypatch):
+    from rclpy.parameter import Parameter
+
+    import tartanvo_ros.node as node_module
+
+    monkeypatch.setattr(node_module, "tf2_ros", _FakeTf2)
+    monkeypatch.setattr(_FakeTf2, "listeners", [])
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=next(_DOMAINS))
+    try:
+        overrides = [Parameter("checkpoint", value=checkpoint), Parameter("num_threads", value=1)]
+        node = node_module.TartanVONode(context=ctx, parameter_overrides=overrides)
+        [listener] = _FakeTf2.listeners
+        assert listener.spin_thread is False and not listener.unregistered  # no executor of its own
+        node.destroy_node()
+        assert listener.unregistered
+    finally:
+        ctx.try_shutdown()
 
 
 def test_path_is_published_and_bounded(make_graph, frames):
@@ -547,6 +610,37 @@ def test_reset_discards_the_pair_in_flight(make_graph, frames):
     assert [stamp_of(m) for m in odom] == [T0_NS + 3 * DT_NS]  # pair (2, 3): frame 2 started a new pair
     p = odom[0].pose.pose.position
     assert (p.x, p.y, p.z) == (0.0, 0.0, 0.0)
+
+
+def test_shutdown_with_a_pair_in_flight_is_quiet(make_graph, frames):
+    """The context shut down (as rclpy's SIGINT handler does) while a pair is in the motion stage: nothing is
+    published and nothing is counted as a drop."""
+    import threading
+
+    g = make_graph()
+    real_estimate = g.node._session.estimate
+    entered, release = threading.Event(), threading.Event()
+
+    def held(pair: Any) -> Any:
+        entered.set()
+        release.wait(10.0)
+        return real_estimate(pair)
+
+    g.node._session.estimate = held
+    warnings: list = []
+    real_log = g.node._log_throttled
+    g.node._log_throttled = lambda key, text: (warnings.append(text), real_log(key, text))
+    g.send_and_wait(frames[0], T0_NS, 1)
+    g.send(frames[1], T0_NS + DT_NS)
+    wait_until(entered.is_set, 5.0, "the pair to reach the motion stage")
+    g.ctx.shutdown()
+    release.set()
+    g.node._running = False  # as destroy_node: the workers end once the pair in flight is finished
+    g.node._slot.close()
+    g.node._motion_worker.join(10.0)
+    assert not g.node._motion_worker.is_alive()
+    assert g.counter("processed") == 2 and g.counter("published") == 0
+    assert g.counter("internal_error") == 0 and warnings == []
 
 
 def test_one_frame_at_a_time_when_overlap_stages_is_off(make_graph, frames):

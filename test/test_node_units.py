@@ -213,6 +213,14 @@ def test_scale_sources():
         odo.step_m(10**8, 2 * 10**9, 0)
 
 
+def test_odometry_speed_with_a_non_finite_magnitude_is_rejected():
+    odo = ScaleSource("odometry", timeout_ns=10**9)
+    assert odo.set_speed((1.0, 0.0, 0.0), 0) is None
+    reason = odo.set_speed((1e200, 0.0, 0.0), 0)  # finite components, |v| overflows to inf
+    assert reason is not None and "not finite" in reason
+    assert odo.step_m(10**8, 0, 0) == pytest.approx(0.1)  # the last valid speed stays in use
+
+
 # ---- camera state -------------------------------------------------------------------------------------------------
 def test_camera_model_is_rebuilt_only_when_camera_info_changes():
     cam = CameraState("auto", "/cam0/image_raw", None)

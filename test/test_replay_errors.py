@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +14,11 @@ from rosbags.typesys import Stores, get_typestore
 from replay_support import camera_oracle, offset_args, random_checkpoint, recordings, small_euroc_spec  # noqa: F401
 from tartanvo_ros.evaluation.io import read_tum, write_tum
 from tartanvo_ros.evaluation.trajectory import Trajectory
+from tartanvo_ros.geometry import make_transform
 from tartanvo_ros.replay import results
 from tartanvo_ros.replay.cli import main
 from tartanvo_ros.replay.errors import (
+    DegenerateTrajectoryError,
     GroundTruthError,
     LiveModeError,
     NoFramesError,
@@ -27,6 +30,7 @@ from tartanvo_ros.replay.errors import (
     TrajectoryFileError,
 )
 from tartanvo_ros.replay.harness import GroundTruthOptions, offline_runner, replay
+from tartanvo_ros.replay.recording import BagRecording
 from tartanvo_ros.synthetic.euroc import EUROC_T_BS_CAM0
 
 OFFSET = [str(v) for v in offset_args(EUROC_T_BS_CAM0)]
@@ -222,3 +226,171 @@ def test_module_entry_point_exit_code_and_single_line(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == RecordingError.EXIT_CODE
     assert done.stderr.splitlines() == [f"tartanvo-replay: error: input not found: {tmp_path / 'missing.bag'}"]
+
+
+def _opens_but_fails_reading_images(bag: Path) -> bool:
+    """True if rosbags opens ``bag`` but raises while reading its image messages (a mid-stream corruption)."""
+    reader = AnyReader([bag])
+    try:
+        reader.open()
+    except Exception:  # noqa: BLE001 - any failure to open: not the case wanted
+        return False
+    try:
+        for _ in reader.messages(connections=[c for c in reader.connections if c.topic == "/cam0/image_raw"]):
+            pass
+    except Exception:  # noqa: BLE001 - whatever rosbags or its storage raises mid-stream
+        return True
+    finally:
+        reader.close()
+    return False
+
+
+def _corrupt_mid_stream(bag: Path, target: Path) -> Path:
+    """A copy of ``bag`` whose middle bytes are overwritten so that it opens but fails while reading images:
+    the record header before an image (mcap, ROS 1) or a b-tree page header (sqlite3)."""
+    storage = bag if bag.is_file() else next(p for p in bag.iterdir() if p.suffix in (".mcap", ".db3"))
+    data = storage.read_bytes()
+    with AnyReader([bag]) as reader:
+        images = [raw for c, _, raw in reader.messages() if c.topic == "/cam0/image_raw"]
+    pages = len(data) // 4096
+    candidates = [(data.find(raw[:64]) - 32, 32) for raw in images[len(images) // 2:]]
+    candidates += [(page * 4096, 16) for page in range(pages // 2, pages)]
+    if not bag.is_file():
+        target.mkdir()
+        shutil.copy(bag / "metadata.yaml", target / "metadata.yaml")
+    out = target.with_suffix(bag.suffix) if bag.is_file() else target / storage.name
+    for offset, size in candidates:
+        if offset > 0:
+            corrupt = bytearray(data)
+            corrupt[offset:offset + size] = b"\xff" * size
+            out.write_bytes(bytes(corrupt))
+            if _opens_but_fails_reading_images(out if bag.is_file() else target):
+                return out if bag.is_file() else target
+    pytest.fail(f"no mid-stream corruption of {bag} found")
+
+
+@pytest.mark.parametrize("kind", ["mcap", "sqlite3", "ros1_leica"])
+def test_bag_corrupt_mid_stream(recordings, tmp_path, capsys, kind):
+    """rosbags' own ReaderError, apsw's CorruptError, OverflowError from mcap: a RecordingError naming the file."""
+    bag = _corrupt_mid_stream(recordings[kind], tmp_path / "corrupt")
+    with pytest.raises(RecordingError, match=r"is truncated or corrupt: reading .* failed after \d+ messages") as info:
+        replay(bag, tmp_path / "o", offline_runner(camera_oracle(small_euroc_spec())))
+    assert str(bag) in str(info.value)
+    assert not (tmp_path / "o").exists()
+    with BagRecording(bag) as recording:
+        for read_span in (recording.log_time_span, recording.header_stamp_span):
+            with pytest.raises(RecordingError, match="reading /cam0/image_raw failed"):
+                read_span("/cam0/image_raw")
+    est = tmp_path / "est.tum"
+    est.write_text("0 0 0 0 0 0 0 1\n")
+    _fails(["score", str(est), "--gt", str(bag), "--out", str(tmp_path / "s")], RecordingError.EXIT_CODE, capsys,
+           str(bag), "truncated or corrupt")
+    assert not (tmp_path / "s").exists()
+
+
+def test_stationary_replay_keeps_its_estimate_and_says_why_it_is_not_scored(recordings, tmp_path):
+    """``--scale-m 0`` (or a stationary camera): Umeyama has nothing to align; the trajectory is still written."""
+    out = tmp_path / "o"
+    runner = offline_runner(camera_oracle(small_euroc_spec()), scale_m=0.0)
+    with pytest.raises(DegenerateTrajectoryError, match="the estimate is stationary .* all at one point") as info:
+        replay(recordings["mcap"], out, runner, gt=GroundTruthOptions(offset=EUROC_T_BS_CAM0))
+    assert info.value.kept_output == out and f"the estimate is kept in {out}" in str(info.value)
+    assert info.value.EXIT_CODE == NoOverlapError.EXIT_CODE
+    assert {p.name for p in out.iterdir()} == {"estimate_tum.txt", "failure.json", "summary.md", "bag"}
+    assert len(read_tum(out / "estimate_tum.txt")) == 12
+    failure = json.loads((out / "failure.json").read_text())
+    assert failure["reason"].startswith("cannot align the estimate to the ground truth: the estimate is stationary")
+    assert failure["metrics"]["frames_tracked"] == 12 and failure["run"]["input"] == str(recordings["mcap"])
+    assert "Not scored: cannot align" in (out / "summary.md").read_text()
+    assert [p.name for p in tmp_path.iterdir()] == ["o"]  # no staging folder left
+
+
+def test_stationary_replay_from_the_cli(recordings, random_checkpoint, tmp_path, capsys):
+    out = tmp_path / "o"
+    _fails([str(recordings["mcap"]), "--out", str(out), "--checkpoint", str(random_checkpoint), "--scale-m", "0",
+            "--max-frames", "4", "--threads", "1", "--quiet", "--gt-offset", *OFFSET],
+           NoOverlapError.EXIT_CODE, capsys, "cannot align", "stationary", "estimate is kept in")
+    assert (out / "estimate_tum.txt").is_file() and (out / "failure.json").is_file()
+
+
+def test_batch_records_degenerate_and_unscored_recordings(recordings, random_checkpoint, tmp_path):
+    """One recording cannot be aligned (x, estimate kept), one has no ground truth (n/a): both in comparison.md."""
+    no_gt = tmp_path / "no_gt"
+    shutil.copytree(recordings["euroc_folder"], no_gt)
+    (no_gt / "mav0" / "state_groundtruth_estimate0" / "data.csv").unlink()
+    out = tmp_path / "batch"
+    assert main(["batch", str(recordings["mcap"]), str(no_gt), "--out", str(out), "--checkpoint", str(random_checkpoint),
+                 "--scale-m", "0", "--max-frames", "4", "--threads", "1", "--quiet", "--name", "still"]) == 0
+    table = (out / "comparison.md").read_text()
+    assert "| system | bag_mcap | no_gt |" in table
+    row = next(line for line in table.splitlines() if line.startswith("| still |"))
+    assert "x (cannot align the estimate to the ground truth: the estimate is stationary" in row, row
+    assert row.endswith("| n/a (not scored) |"), row
+    assert {"estimate_tum.txt", "failure.json"} <= {p.name for p in (out / "bag_mcap").iterdir()}
+    assert json.loads((out / "no_gt" / "metrics.json").read_text())["frames_total"] == 4
+
+
+def test_score_mode_records_a_degenerate_estimate_and_scores_the_rest(tmp_path, capsys):
+    stamps = np.arange(60, dtype=np.int64) * 50_000_000
+    t = stamps * 1e-9
+    gt = Trajectory(stamps, np.array([make_transform(np.eye(3), [np.cos(s), np.sin(s), 0.1 * s]) for s in t]))
+    write_tum(tmp_path / "gt.tum", gt)
+    write_tum(tmp_path / "still.tum", Trajectory(stamps, np.tile(np.eye(4), (60, 1, 1))))
+    write_tum(tmp_path / "good.tum", gt)
+    out = tmp_path / "o"
+    assert main(["score", str(tmp_path / "still.tum"), str(tmp_path / "good.tum"), "--gt", str(tmp_path / "gt.tum"),
+                 "--out", str(out), "--min-poses", "3"]) == 0
+    assert "gt/still: x (cannot align the estimate to the ground truth: the estimate is stationary" in capsys.readouterr().out
+    assert json.loads((out / "gt" / "still" / "failure.json").read_text())["reason"].startswith("cannot align")
+    assert json.loads((out / "gt" / "good" / "metrics.json").read_text())["ate_sim3_rmse_m"] < 1e-9
+    table = (out / "comparison.md").read_text()
+    assert "| still | x (cannot align the estimate to the ground truth: the estimate is stationary" in table
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--max-frames", "-1"], "argument --max-frames: must be >= 1, got -1"),
+    (["--max-frames", "0"], "argument --max-frames: must be >= 1, got 0"),
+    (["--threads", "-2"], "argument --threads: must be >= 0, got -2"),
+    (["--scale-m", "-1"], "argument --scale-m: must be a finite number >= 0, got -1"),
+    (["--scale-m", "nan"], "argument --scale-m: must be a finite number >= 0, got nan"),
+    (["--max-gap", "-0.1"], "argument --max-gap: must be a finite number >= 0, got -0.1"),
+    (["--t-max-diff", "inf"], "argument --t-max-diff: must be a finite number >= 0, got inf"),
+])
+def test_bad_numbers_are_usage_errors_before_anything_is_loaded(recordings, tmp_path, capsys, args, fragment):
+    """argparse rejects them (exit 2, its usage message): no traceback, no model load (the checkpoint does not exist)."""
+    with pytest.raises(SystemExit) as info:
+        main([str(recordings["mcap"]), "--out", str(tmp_path / "o"), "--checkpoint", str(tmp_path / "none.pt"), *args])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert fragment in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_score_rejects_a_negative_max_gap(tmp_path, capsys):
+    gt = tmp_path / "gt.tum"
+    gt.write_text("0 0 0 0 0 0 0 1\n")
+    with pytest.raises(SystemExit) as info:
+        main(["score", str(gt), "--gt", str(gt), "--out", str(tmp_path / "o"), "--max-gap", "-1"])
+    assert info.value.code == 2 and "argument --max-gap: must be a finite number >= 0" in capsys.readouterr().err
+
+
+def test_nanosecond_stamps_in_a_tum_file(tmp_path, capsys):
+    gt = tmp_path / "gt.tum"
+    gt.write_text("1403715523.912143104 0 0 0 0 0 0 1\n")
+    est = tmp_path / "est.tum"
+    est.write_text("1403715523912143104 0 0 0 0 0 0 1\n")
+    _fails(["score", str(est), "--gt", str(gt), "--out", str(tmp_path / "o")], TrajectoryFileError.EXIT_CODE, capsys,
+           "est.tum:1: time 1403715523912143104 s is out of range", "looks like nanoseconds")
+    _fails(["score", str(gt), "--gt", str(est), "--out", str(tmp_path / "o")], GroundTruthError.EXIT_CODE, capsys,
+           "looks like nanoseconds")
+    assert not (tmp_path / "o").exists()
+
+
+def test_no_frames_names_why_they_were_skipped(recordings, tmp_path):
+    folder = tmp_path / "unreadable"
+    shutil.copytree(recordings["euroc_folder"], folder)
+    for png in (folder / "mav0" / "cam0" / "data").iterdir():
+        png.write_bytes(b"not a png")
+    with pytest.raises(NoFramesError, match=r"no usable image frame; messages skipped: 12 \(12 missing or unreadable png\)"):
+        replay(folder, tmp_path / "o", offline_runner(camera_oracle(small_euroc_spec())))
+    assert not (tmp_path / "o").exists()

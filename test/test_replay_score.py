@@ -12,12 +12,13 @@ from rosbags.typesys import Stores, get_typestore
 
 from msg_adapters import pose_stamped_msg
 from replay_support import offset_args, random_checkpoint, recordings, small_euroc_spec, write_recording  # noqa: F401
+from rosbags.highlevel import AnyReader
 from tartanvo_ros.evaluation.io import read_euroc_groundtruth, read_tum, write_kitti, write_tum
 from tartanvo_ros.evaluation.report import format_value
 from tartanvo_ros.evaluation.trajectory import Trajectory
 from tartanvo_ros.geometry import make_transform, matrix_from_rotvec
 from tartanvo_ros.replay.cli import main
-from tartanvo_ros.replay.harness import GroundTruthOptions, load_ground_truth
+from tartanvo_ros.replay.harness import GroundTruthOptions, image_span_ns, load_ground_truth
 from tartanvo_ros.synthetic.euroc import EUROC_T_BS_CAM0
 
 OFFSET = [str(v) for v in offset_args(EUROC_T_BS_CAM0)]
@@ -170,3 +171,32 @@ def test_comparison_outputs_per_recording(comparison):
         tenth = _metrics(comparison / rec / "ten_percent")
         assert tenth["coverage"] == pytest.approx(0.1, abs=0.02)
         assert tenth["ate_sim3_rmse_m"] < 1e-9  # its poses are right; it fails for covering too little
+
+
+def _copy_with_shifted_log_times(source: Path, target: Path, shift_ns: int) -> None:
+    """Copy a ROS 2 bag with every log (receive) time shifted by ``shift_ns``; header stamps unchanged."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with AnyReader([source], default_typestore=store) as reader, Writer(target, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections}
+        for connection, stamp, raw in reader.messages():
+            writer.write(out[connection.id], stamp + shift_ns, raw)
+
+
+def test_coverage_uses_header_stamps_and_stays_within_one(recordings, tmp_path):
+    """The recording's span comes from the image header stamps (as the estimates'), not the bag's log times; an
+    estimate spanning more than the images covers 1.0 of them, not more."""
+    shifted = tmp_path / "shifted"
+    _copy_with_shifted_log_times(recordings["mcap"], shifted, 1000 * 10**9)
+    images = np.array(small_euroc_spec().stamps_ns())
+    assert image_span_ns(shifted) == image_span_ns(recordings["mcap"]) == (images[0], images[-1])
+    full = load_ground_truth(recordings["mcap"], None, GroundTruthOptions(offset=EUROC_T_BS_CAM0)).trajectory
+    assert full.stamps_ns[0] < images[0] and full.stamps_ns[-1] > images[-1]  # Vicon runs beyond the images
+    half = full.subset(np.flatnonzero((full.stamps_ns >= images[0]) & (full.stamps_ns <= (images[0] + images[-1]) // 2)))
+    write_tum(tmp_path / "full.tum", full)
+    write_tum(tmp_path / "half.tum", half)
+    for bag in (recordings["mcap"], shifted):
+        out = tmp_path / f"o_{bag.name}"
+        assert main(["score", str(tmp_path / "full.tum"), str(tmp_path / "half.tum"), "--gt", str(bag), "--gt-offset",
+                     *OFFSET, "--recording", "rec", "--out", str(out), "--min-poses", "3"]) == 0
+        assert _metrics(out / "rec" / "full")["coverage"] == 1.0
+        assert _metrics(out / "rec" / "half")["coverage"] == pytest.approx(0.5, abs=0.03)

@@ -45,3 +45,33 @@ def test_stop_leaves_the_executor_before_shutdown_and_callbacks_ran():
         threading.excepthook = previous_hook
         ctx.try_shutdown()
     assert errors == []
+
+
+def test_context_shut_down_during_the_wait_ends_spinning_quietly(monkeypatch):
+    """rclpy's SIGINT handler shuts the context down while ``spin_once`` waits: the thread ends, no exception."""
+    import tartanvo_ros.spinning as spinning
+    from rclpy.executors import SingleThreadedExecutor
+
+    monkeypatch.setattr(spinning, "SPIN_STEP_S", 2.0)  # the thread is inside the wait when the context goes down
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=97)
+    errors: list = []
+    previous_hook = threading.excepthook
+    threading.excepthook = lambda args: errors.append(args.exc_value)
+    try:
+        node = rclpy.create_node("spin_shutdown_test", context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        spinner = SpinThread(executor)
+        spinner.start()
+        time.sleep(0.3)
+        ctx.shutdown()
+        spinner._thread.join(timeout=5.0)
+        assert not spinner._thread.is_alive()
+        spinner.stop()
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+    finally:
+        threading.excepthook = previous_hook
+        ctx.try_shutdown()
+    assert errors == []

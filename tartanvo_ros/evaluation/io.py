@@ -23,9 +23,16 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from tartanvo_ros.evaluation.errors import StampRangeError
 from tartanvo_ros.evaluation.trajectory import Trajectory
 
 PathLike = str | os.PathLike[str]
+
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+"""Stamps are int64 nanoseconds: about +-292 years around 1970 (+-9.2e9 s)."""
+
+NANOSECONDS_LIKE_S = Decimal("1e15")
+"""A time "in seconds" larger than this (31 million years), yet a valid int64, is most likely in nanoseconds."""
 
 
 def atomic_write_bytes(path: PathLike, data: bytes) -> None:
@@ -58,14 +65,21 @@ def write_json(path: PathLike, data: Mapping[str, Any]) -> None:
 
 
 def seconds_to_ns(text: str) -> int:
-    """Parse a decimal seconds string (``"1403715524.912143104"``, ``"1.4e9"``) to integer nanoseconds, rounded."""
+    """Parse a decimal seconds string (``"1403715524.912143104"``, ``"1.4e9"``) to integer nanoseconds, rounded.
+
+    Raises :class:`StampRangeError` (a ``ValueError``) for a time outside the int64 nanosecond range.
+    """
     try:
-        value = Decimal(text) * 1_000_000_000
+        seconds = Decimal(text)
     except InvalidOperation as exc:
         raise ValueError(f"not a time in seconds: {text!r}") from exc
-    if not value.is_finite():
+    if not seconds.is_finite():
         raise ValueError(f"time is not finite: {text!r}")
-    return int(value.to_integral_value())
+    if abs(seconds) > Decimal(INT64_MAX) / 1_000_000_000:  # checked first: huge exponents need no multiplication
+        as_ns = NANOSECONDS_LIKE_S < abs(seconds) <= INT64_MAX
+        hint = "it looks like nanoseconds, but times here are in seconds" if as_ns else "times here are in seconds"
+        raise StampRangeError(f"time {text} s is out of range (int64 nanoseconds hold +-{INT64_MAX / 1e9:.3g} s); {hint}")
+    return int((seconds * 1_000_000_000).to_integral_value())
 
 
 def ns_to_seconds_str(stamp_ns: int) -> str:
@@ -84,6 +98,14 @@ def _data_lines(path: PathLike, comment: str = "#") -> Iterator[tuple[int, str]]
                 yield number, line
 
 
+def _stamp_ns(text: str, path: PathLike, number: int) -> int:
+    """:func:`seconds_to_ns` with the file and line in the error (same error type)."""
+    try:
+        return seconds_to_ns(text)
+    except ValueError as exc:
+        raise type(exc)(f"{path}:{number}: {exc}") from exc
+
+
 def _floats(fields: list[str], path: PathLike, number: int) -> list[float]:
     """Parse fields as floats, with the file and line in the error."""
     try:
@@ -100,7 +122,7 @@ def read_tum(path: PathLike) -> Trajectory:
         fields = line.replace(",", " ").split()
         if len(fields) != 8:
             raise ValueError(f"{path}:{number}: expected 8 columns 't x y z qx qy qz qw', got {len(fields)}")
-        stamps.append(seconds_to_ns(fields[0]))
+        stamps.append(_stamp_ns(fields[0], path, number))
         rows.append(_floats(fields[1:], path, number))
     data = np.array(rows, dtype=np.float64).reshape(-1, 7)
     return Trajectory.from_positions_quats(np.array(stamps, dtype=np.int64), data[:, :3], data[:, 3:])
@@ -122,7 +144,7 @@ def write_tum(path: PathLike, trajectory: Trajectory) -> None:
 
 def read_kitti_times(path: PathLike) -> npt.NDArray[np.int64]:
     """Read a KITTI ``times.txt`` (one time in seconds a line) as int64 nanoseconds."""
-    return np.array([seconds_to_ns(line.split()[0]) for _, line in _data_lines(path)], dtype=np.int64)
+    return np.array([_stamp_ns(line.split()[0], path, number) for number, line in _data_lines(path)], dtype=np.int64)
 
 
 def kitti_stamps(count: int, rate_hz: float, start_ns: int = 0) -> npt.NDArray[np.int64]:
@@ -180,9 +202,12 @@ def read_euroc_groundtruth(path: PathLike) -> Trajectory:
         if len(fields) < 8:
             raise ValueError(f"{path}:{number}: expected >= 8 columns 'ns, px, py, pz, qw, qx, qy, qz', got {len(fields)}")
         try:
-            stamps.append(int(fields[0]))
+            stamp = int(fields[0])
         except ValueError as exc:
             raise ValueError(f"{path}:{number}: timestamp {fields[0]!r} is not integer nanoseconds") from exc
+        if not INT64_MIN <= stamp <= INT64_MAX:
+            raise StampRangeError(f"{path}:{number}: timestamp {fields[0]} ns is out of range (int64 nanoseconds)")
+        stamps.append(stamp)
         rows.append(_floats(fields[1:8], path, number))
     data = np.array(rows, dtype=np.float64).reshape(-1, 7)
     quat_wxyz = data[:, 3:]

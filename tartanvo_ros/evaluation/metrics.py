@@ -26,6 +26,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from tartanvo_ros.evaluation.errors import DegeneratePointSetError
 from tartanvo_ros.geometry import make_transform, rotation_angle, se3_inverse
 
 FloatArray = npt.NDArray[np.float64]
@@ -40,6 +41,9 @@ KITTI_STEP_FRAMES = 10
 
 ORACLE_MIN_STEP = 1e-12
 """An estimated step shorter than this (estimate units) cannot be given a direction; oracle keeps it."""
+
+SPREAD_RTOL = 1e-9
+"""A point set whose second principal spread is below this fraction of its first lies on one line."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +68,8 @@ class Similarity:
 def umeyama_alignment(source: npt.ArrayLike, target: npt.ArrayLike, with_scale: bool) -> Similarity:
     """Least-squares similarity (``with_scale``) or rigid motion mapping ``source`` (N, 3) onto ``target`` (N, 3).
 
-    Raises ``ValueError`` for mismatched shapes or a degenerate (collinear or too few) point set.
+    Raises ``ValueError`` for mismatched shapes or too few points, :class:`DegeneratePointSetError` (also a
+    ``ValueError``) for a degenerate point set (all at one point, collinear).
     """
     x = np.asarray(source, dtype=np.float64)
     y = np.asarray(target, dtype=np.float64)
@@ -79,13 +84,35 @@ def umeyama_alignment(source: npt.ArrayLike, target: npt.ArrayLike, with_scale: 
     cov = yc.T @ xc / n
     u, d, vt = np.linalg.svd(cov)
     if np.count_nonzero(d > np.finfo(d.dtype).eps) < 2:
-        raise ValueError("degenerate point set (rank < 2 covariance): Umeyama alignment is not possible")
+        raise _degenerate(xc, yc)
     s = np.eye(3)
     if np.linalg.det(u) * np.linalg.det(vt) < 0.0:
         s[2, 2] = -1.0
     rotation = u @ s @ vt
     scale = float(np.trace(np.diag(d) @ s) / sigma_x) if with_scale else 1.0
     return Similarity(rotation, mean_y - scale * rotation @ mean_x, scale)
+
+
+def point_spread(points: npt.ArrayLike) -> str | None:
+    """``"all at one point"`` or ``"all on one line"`` for a degenerate (N, 3) point set, None if it spans a plane."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if p.shape[0] < 2:
+        return "all at one point"
+    sv = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    if not sv[0] > np.finfo(np.float64).tiny:
+        return "all at one point"
+    if not sv[1] > SPREAD_RTOL * sv[0]:
+        return "all on one line"
+    return None
+
+
+def _degenerate(source_centred: FloatArray, target_centred: FloatArray) -> DegeneratePointSetError:
+    """The error for a rank < 2 covariance, saying which point set is degenerate and how."""
+    source, target = point_spread(source_centred), point_spread(target_centred)
+    parts = [f"the {name} points are {spread}" for name, spread in (("source", source), ("target", target)) if spread]
+    why = " and ".join(parts) or "the source and target points do not vary together in two directions"
+    message = f"degenerate point set (rank < 2 covariance): {why}; Umeyama alignment is not possible"
+    return DegeneratePointSetError(message, source, target)
 
 
 def error_statistics(errors: npt.ArrayLike) -> dict[str, float]:

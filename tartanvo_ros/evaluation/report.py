@@ -61,7 +61,18 @@ SUMMARY_KEYS: tuple[str, ...] = (
 COMPARISON_KEYS: tuple[str, ...] = ("ate_sim3_rmse_m", "ate_oracle_rmse_m", "rpe_trans_rmse_m", "rpe_rot_rmse_deg")
 
 Result = Mapping[str, float | int | None] | str
-"""A metrics dict, or a failure reason (e.g. ``"lost"``, an evaluation error message)."""
+"""A metrics dict, or a failure reason (e.g. ``"lost"``, an evaluation error message).
+
+A metrics dict without ``frames_associated`` is an unscored run (no ground truth: counts and runtime only).
+"""
+
+UNSCORED = "n/a (not scored)"
+"""The comparison cell of an unscored run."""
+
+
+def is_scored(result: Result) -> bool:
+    """True for the metrics of a scored run (False for a failure reason or an unscored run's counts)."""
+    return not isinstance(result, str) and "frames_associated" in result
 
 
 def format_value(key: str, value: float | int | None) -> str:
@@ -94,9 +105,12 @@ def failure_reason(
     min_poses: int = MIN_POSES,
     min_tracking_rate: float = MIN_TRACKING_RATE,
 ) -> str | None:
-    """Why a run counts as failed (``too few poses ...``, ``lost ...``, or the given reason), None if it did not."""
+    """Why a run counts as failed (``too few poses ...``, ``lost ...``, or the given reason), None if it did not
+    (also None for an unscored run: it has no metrics to fail on)."""
     if isinstance(result, str):
         return result
+    if not is_scored(result):
+        return None
     associated = int(result["frames_associated"] or 0)
     if associated < min_poses:
         return f"too few poses: {associated} < {min_poses}"
@@ -128,7 +142,8 @@ def comparison_markdown(
     """Comparison tables, ``results[recording][system]``: one table per metric, systems as rows, recordings as columns.
 
     The best value of each column (as printed; lowest error, highest rate) is **bold**; a failed run is ``x (reason)``, see
-    :func:`failure_reason`; a system missing for a recording is ``x (no result)``.
+    :func:`failure_reason`; a system missing for a recording is ``x (no result)``; an unscored run (no ground
+    truth) is ``n/a (not scored)``.
     """
     recordings = list(results)
     systems = _systems(results)
@@ -145,6 +160,8 @@ def comparison_markdown(
                 )
                 if reason is not None:
                     cells[(system, rec)] = f"x ({reason})"
+                elif not is_scored(result):
+                    cells[(system, rec)] = UNSCORED
                 elif isinstance(result, Mapping):
                     cells[(system, rec)] = format_value(key, result.get(key))
                     if result.get(key) is not None:

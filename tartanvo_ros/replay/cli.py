@@ -13,6 +13,7 @@ Errors print one line (``tartanvo-replay: error: ...``) and exit with the code o
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -65,12 +66,43 @@ class ProgressBar:
         sys.stderr.flush()
 
 
+def _non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    value = _parse(text, int, "an integer")
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    value = _parse(text, int, "an integer")
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    value = _parse(text, float, "a number")
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
+def _parse(text: str, kind: type, what: str) -> Any:
+    try:
+        return kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+
+
 def _association_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--association", choices=ASSOCIATION_MODES, default="interpolate",
                    help="interpolate ground truth at estimate stamps (default) or take the nearest stamp")
-    p.add_argument("--t-max-diff", type=float, default=0.01, metavar="S",
+    p.add_argument("--t-max-diff", type=_non_negative_float, default=0.01, metavar="S",
                    help="nearest association: largest stamp difference, s (default 0.01, as evo)")
-    p.add_argument("--max-gap", type=float, default=0.1, metavar="S",
+    p.add_argument("--max-gap", type=_non_negative_float, default=0.1, metavar="S",
                    help="interpolation: longest ground-truth gap interpolated across, s (default 0.1)")
     p.add_argument("--min-poses", type=int, default=MIN_POSES,
                    help=f"comparison tables: fewer associated poses is a failure (default {MIN_POSES})")
@@ -109,14 +141,14 @@ def replay_parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:N)")
     p.add_argument("--precision", choices=PRECISIONS, default="fp32",
                    help="matching-network arithmetic (bf16: PWC-Net only, see README 'Speed')")
-    p.add_argument("--threads", type=int, default=0,
+    p.add_argument("--threads", type=_non_negative_int, default=0,
                    help="torch CPU threads (default 0: automatic, 1 with the DIS matcher, all cores with the network)")
-    p.add_argument("--scale-m", type=float, default=1.0,
+    p.add_argument("--scale-m", type=_non_negative_float, default=1.0,
                    help="metres per frame step (default 1: unit steps, scale unknown; Sim(3)/oracle metrics apply)")
     p.add_argument("--live", action="store_true", help="run through a spawned tartanvo_node over ROS 2")
     p.add_argument("--rate", type=float, default=0.0,
                    help="live: publish at recording time x RATE (1 = real time); 0 = lockstep, nothing dropped")
-    p.add_argument("--max-frames", type=int, help="replay at most this many frames")
+    p.add_argument("--max-frames", type=_positive_int, help="replay at most this many frames")
     p.add_argument("--name", help="system name in comparison tables (default from the checkpoint and mode)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _association_args(p)
@@ -257,8 +289,9 @@ def run_replay(args: argparse.Namespace, batch: bool) -> int:
         except ReplayError as exc:
             failures.append(exc)
             sys.stderr.write(f"{PROG}: {rec}: {_one_line(exc)}\n")
-            with staged_dir(args.out / rec) as stage:
-                write_failure(stage, _one_line(exc), {"input": str(path)})
+            if exc.kept_output is None:  # else the run's folder holds its estimate and failure.json already
+                with staged_dir(args.out / rec) as stage:
+                    write_failure(stage, _one_line(exc), {"input": str(path)})
             results[rec] = {system: _one_line(exc)}
             continue
         results[rec] = {system: metrics}
@@ -289,8 +322,8 @@ def run_score(args: argparse.Namespace) -> int:
         (check_name(name, "system"), read_trajectory_file(path, topic=args.est_topic, times=args.times, rate_hz=args.rate_hz))
         for name, path in zip(names, args.estimates)
     ]
+    span = image_span_ns(args.gt)  # read before the results folder is made: a corrupt recording leaves nothing
     args.out.mkdir(parents=True, exist_ok=True)
-    span = image_span_ns(args.gt)
     results = score_recording(args.out, recording, estimates, gt, association=_association(args), recording_span_ns=span)
     for system, result in results.items():
         line = f"x ({result})" if isinstance(result, str) else f"ATE (Sim3) {result['ate_sim3_rmse_m']:.4f} m"

@@ -55,7 +55,7 @@ def score_recording(
         with staged_dir(folder / check_name(system, "system")) as stage:
             try:
                 scored = score(series.trajectory, gt, config=association, recording_span_ns=recording_span_ns)
-            except NoOverlapError as exc:
+            except NoOverlapError as exc:  # and DegenerateTrajectoryError (stationary, collinear): recorded, the rest go on
                 write_failure(stage, str(exc), details)
                 results[system] = str(exc)
                 continue

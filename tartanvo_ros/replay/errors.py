@@ -5,6 +5,9 @@ The CLI turns every :class:`ReplayError` into a one-line message and the exit co
 """
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Optional
+
 from tartanvo_ros.errors import TartanVOError
 
 
@@ -12,6 +15,8 @@ class ReplayError(TartanVOError):
     """Base class of the replay harness's errors."""
 
     EXIT_CODE = 2
+    kept_output: Optional[Path] = None
+    """A results folder written despite the error (a replay whose estimate could not be scored), else None."""
 
 
 class RecordingError(ReplayError):
@@ -42,6 +47,13 @@ class NoOverlapError(GroundTruthError):
     """The estimate and the ground truth share too few stamps (no time overlap within the tolerance)."""
 
     EXIT_CODE = 7
+
+
+class DegenerateTrajectoryError(NoOverlapError):
+    """The associated poses cannot be aligned: the estimate or the ground truth is stationary or collinear.
+
+    Like too few poses it exits with code 7; a replay keeps its estimate (``failure.json`` says why).
+    """
 
 
 class TrajectoryFileError(ReplayError):

@@ -12,7 +12,13 @@ import numpy.typing as npt
 from tartanvo_ros.evaluation.io import read_euroc_groundtruth, write_json, write_tum
 from msg_adapters import CameraModel, is_rectified_topic
 from tartanvo_ros.evaluation.report import summary_markdown
-from tartanvo_ros.replay.errors import GroundTruthError, TopicError, TrajectoryFileError
+from tartanvo_ros.replay.errors import (
+    DegenerateTrajectoryError,
+    GroundTruthError,
+    NoFramesError,
+    TopicError,
+    TrajectoryFileError,
+)
 from tartanvo_ros.replay.offline import MotionSource, Progress, RunResult, run_offline
 from tartanvo_ros.replay.recording import (
     CAMERA_INFO_TYPE,
@@ -30,7 +36,14 @@ from tartanvo_ros.replay.recording import (
     pick_topic,
     read_euroc_yaml,
 )
-from tartanvo_ros.replay.results import check_replaceable, details_markdown, staged_dir, write_odometry_bag, write_scored
+from tartanvo_ros.replay.results import (
+    check_replaceable,
+    details_markdown,
+    staged_dir,
+    write_failure,
+    write_odometry_bag,
+    write_scored,
+)
 from tartanvo_ros.replay.scoring import AssociationConfig, score
 from tartanvo_ros.replay.trajectories import (
     PoseSeries,
@@ -167,7 +180,8 @@ def load_ground_truth(path: Path, topic: Optional[str], options: GroundTruthOpti
 
 
 def image_span_ns(path: Path, image_topic: Optional[str] = None) -> Optional[tuple[int, int]]:
-    """First and last image time (ns) of a recording (EuRoC ``data.csv``, bag log times), None without images.
+    """First and last image stamp (ns) of a recording, None without images: EuRoC ``data.csv``, a bag's image
+    header stamps (the frames' stamps, as the estimates and the ground truth carry; not the bag's log times).
 
     Score mode uses it as the recording's span for ``coverage`` when the ground truth is a recording.
     """
@@ -178,7 +192,7 @@ def image_span_ns(path: Path, image_topic: Optional[str] = None) -> Optional[tup
             stamps = [s for s, _ in recording.images]
             return (stamps[0], stamps[-1]) if stamps else None
         found = pick_topic(recording.topics(), image_topic, IMAGE_TOPICS, (IMAGE_TYPE,), "image")
-        return None if found is None else recording.log_time_span(found.name)
+        return None if found is None else recording.header_stamp_span(found.name)
 
 
 def open_inputs(path: Path, choice: TopicChoice, gt: GroundTruthOptions) -> Inputs:
@@ -227,7 +241,10 @@ def replay(
     total = inputs.frame_count if max_frames is None else min(max_frames, inputs.frame_count)
     tick: Optional[Progress] = None if progress is None else (lambda n: progress(n, total))
     with inputs.recording:
-        result = runner(inputs.frames, max_frames, tick)
+        try:
+            result = runner(inputs.frames, max_frames, tick)
+        except NoFramesError as exc:
+            raise NoFramesError(f"{path}: {exc}; messages skipped: {inputs.recording.skipped.describe()}") from None
     estimate = result.camera_trajectory()
     details = {"input": str(path), **inputs.details, **(run_details or {})}
     details["messages skipped"] = inputs.recording.skipped.describe()
@@ -245,24 +262,45 @@ def replay(
         if inputs.ground_truth is None:
             return _write_unscored(stage, estimate, result, title, details, extra)
         span = (int(result.stamps_ns[0]), int(result.stamps_ns[-1]))
-        scored = score(
-            estimate, inputs.ground_truth, config=association, frames_total=result.frames_total, recording_span_ns=span
-        )
         details["association"] = association.describe()
-        return write_scored(
-            stage, scored, full_estimate=estimate, title=title, details=details, extra_metrics=extra, T_base_cam=result.T_base_cam
-        )
+        try:
+            scored = score(
+                estimate, inputs.ground_truth, config=association, frames_total=result.frames_total, recording_span_ns=span
+            )
+        except DegenerateTrajectoryError as exc:  # the trajectory is still a result: kept, with why it is not scored
+            _write_unscored(stage, estimate, result, title, details, extra, failure=str(exc))
+            failure = exc
+        else:
+            return write_scored(
+                stage, scored, full_estimate=estimate, title=title, details=details, extra_metrics=extra,
+                T_base_cam=result.T_base_cam,
+            )
+    kept = DegenerateTrajectoryError(f"{failure}; not scored, the estimate is kept in {out}")
+    kept.kept_output = out
+    raise kept
 
 
 def _write_unscored(
-    out: Path, estimate: Any, result: RunResult, title: str, details: dict[str, Any], extra: dict[str, Any]
+    out: Path,
+    estimate: Any,
+    result: RunResult,
+    title: str,
+    details: dict[str, Any],
+    extra: dict[str, Any],
+    failure: Optional[str] = None,
 ) -> dict[str, Any]:
-    """Results without ground truth: the estimate, counts and runtime (no metrics, no plot)."""
+    """Results without metrics: the estimate, counts and runtime (no plot); ``metrics.json`` without ground truth,
+    ``failure.json`` (the reason, counts in ``metrics``) when the ground truth was there but scoring failed."""
     metrics = {"frames_total": result.frames_total, "frames_tracked": result.frames_tracked, **extra, "run": details}
     write_tum(out / "estimate_tum.txt", estimate)
-    write_json(out / "metrics.json", metrics)
+    if failure is None:
+        write_json(out / "metrics.json", metrics)
+        note = "No ground truth: not scored."
+    else:
+        write_failure(out, failure, details, metrics={k: v for k, v in metrics.items() if k != "run"})
+        note = f"Not scored: {failure}"
     summary = summary_markdown(metrics, title, ("frames_total", "frames_tracked", "runtime_s", "fps"))
-    (out / "summary.md").write_text(summary + details_markdown(details) + "\nNo ground truth: not scored.\n", encoding="utf-8")
+    (out / "summary.md").write_text(summary + details_markdown(details) + f"\n{note}\n", encoding="utf-8")
     write_odometry_bag(out / "bag", estimate, None, None, result.T_base_cam)
     return metrics
 

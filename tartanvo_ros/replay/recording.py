@@ -12,7 +12,10 @@ Topic auto-detection (first match; ``--image-topic`` etc. override it):
 """
 from __future__ import annotations
 
+import functools
+import importlib
 import sqlite3
+import struct
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -155,6 +158,7 @@ class BagRecording:
         self.name = path.stem if path.is_file() else path.name
         self.skipped = SkipCounter()
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self._read_errors = _read_errors()
         self._reader: Any = AnyReader([path], default_typestore=self.typestore)
         try:
             self._reader.open()
@@ -180,27 +184,49 @@ class BagRecording:
             counts[key] = counts.get(key, 0) + int(c.msgcount)
         return [TopicInfo(t, m, n) for (t, m), n in sorted(counts.items())]
 
-    def messages(self, topics: Sequence[str]) -> Iterator[tuple[str, int, Any]]:
-        """``(topic, bag time ns, message)`` in bag-time order; undecodable messages are skipped and counted."""
+    def _raw_messages(self, topics: Sequence[str]) -> Iterator[tuple[Any, int, bytes]]:
+        """``(connection, bag time ns, raw bytes)`` of ``topics``; a read failure (truncated or corrupt storage)
+        raises :class:`RecordingError` naming the file, the topics and how far the read got."""
         connections = [c for c in self._reader.connections if c.topic in topics]
+        if not connections:
+            return
         read = 0
         try:
             for connection, bag_ns, raw in self._reader.messages(connections=connections):
                 read += 1
-                try:
-                    msg = self._reader.deserialize(raw, connection.msgtype)
-                except Exception:  # noqa: BLE001 - any decoding failure of one message only skips that message
-                    self.skipped.add(f"undecodable {connection.topic} message")
-                    continue
-                yield connection.topic, int(bag_ns), msg
-        except (sqlite3.DatabaseError, OSError, EOFError, ValueError, KeyError, IndexError) as exc:
-            raise RecordingError(f"bag {self.path} is truncated or corrupt after {read} messages ({exc})") from None
+                yield connection, int(bag_ns), raw
+        except self._read_errors as exc:
+            raise RecordingError(
+                f"bag {self.path} is truncated or corrupt: reading {', '.join(topics)} failed after {read} messages "
+                f"({type(exc).__name__}: {exc})"
+            ) from None
+
+    def messages(self, topics: Sequence[str]) -> Iterator[tuple[str, int, Any]]:
+        """``(topic, bag time ns, message)`` in bag-time order; undecodable messages are skipped and counted."""
+        for connection, bag_ns, raw in self._raw_messages(topics):
+            try:
+                msg = self._reader.deserialize(raw, connection.msgtype)
+            except Exception:  # noqa: BLE001 - any decoding failure of one message only skips that message
+                self.skipped.add(f"undecodable {connection.topic} message")
+                continue
+            yield connection.topic, bag_ns, msg
 
     def log_time_span(self, topic: str) -> Optional[tuple[int, int]]:
         """First and last log time (ns) of ``topic``'s messages, read without decoding them; None if it has none."""
-        connections = [c for c in self._reader.connections if c.topic == topic]
-        times = [int(t) for _, t, _ in self._reader.messages(connections=connections)] if connections else []
+        times = [t for _, t, _ in self._raw_messages([topic])]
         return (min(times), max(times)) if times else None
+
+    def header_stamp_span(self, topic: str) -> Optional[tuple[int, int]]:
+        """First and last stamp (ns) of ``topic``'s messages as frames get them (header stamp, else the log time:
+        see :func:`_decode_frame`); None if it has none. Decodes each message (its pixels are not converted)."""
+        stamps: list[int] = []
+        for _, bag_ns, msg in self.messages([topic]):
+            try:
+                stamp_ns = header_stamp_ns(msg)
+            except MsgAdapterError:
+                continue
+            stamps.append(stamp_ns if stamp_ns > 0 else bag_ns)
+        return (min(stamps), max(stamps)) if stamps else None
 
     def frames(
         self, image_topic: str, info_topic: Optional[str], rectified: bool, camera: Optional[CameraModel] = None
@@ -236,6 +262,25 @@ class BagRecording:
             except MsgAdapterError:
                 continue
         raise TopicError(f"{self.path}: no usable CameraInfo on {info_topic}")
+
+
+@functools.cache
+def _read_errors() -> tuple[type[BaseException], ...]:
+    """What rosbags and its storage plugins raise reading a truncated or corrupt bag (apsw: sqlite3, zstd: compression)."""
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+    from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+
+    errors: list[type[BaseException]] = [
+        AnyReaderError, Ros1ReaderError, Ros2ReaderError, sqlite3.DatabaseError, OSError, EOFError, ValueError,
+        KeyError, IndexError, OverflowError, struct.error, RuntimeError,  # RuntimeError: lz4 on a corrupt chunk
+    ]
+    for module, name in (("apsw", "Error"), ("compression.zstd", "ZstdError"), ("backports.zstd", "ZstdError")):
+        try:
+            errors.append(getattr(importlib.import_module(module), name))
+        except (ImportError, AttributeError):
+            continue
+    return tuple(errors)
 
 
 def _decode_frame(msg: Any, bag_ns: int, camera: CameraModel, rectified: bool) -> Optional[RawFrame]:
@@ -351,6 +396,8 @@ class EuRoCRecording:
                     rows.append((int(fields[0]), cam0 / "data" / fields[1]))
                 except (ValueError, IndexError):
                     raise NotEuRoCError(f"{cam0 / 'data.csv'}:{number}: expected 'timestamp_ns,filename', got {line!r}") from None
+                if not -(2**63) <= rows[-1][0] < 2**63:
+                    raise NotEuRoCError(f"{cam0 / 'data.csv'}:{number}: timestamp {fields[0]} ns is out of the int64 range")
         return sorted(rows)
 
     @property

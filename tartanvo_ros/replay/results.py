@@ -141,9 +141,13 @@ def write_scored(
     return metrics
 
 
-def write_failure(out: Path, reason: str, details: Mapping[str, Any]) -> None:
-    """``failure.json`` with the reason a run could not be scored (into a staged folder)."""
-    write_json(out / "failure.json", {"reason": reason, "run": dict(details)})
+def write_failure(out: Path, reason: str, details: Mapping[str, Any], metrics: Mapping[str, Any] | None = None) -> None:
+    """``failure.json`` with the reason a run could not be scored (into a staged folder), and the run's counts
+    (``metrics``) where it ran."""
+    data: dict[str, Any] = {"reason": reason, "run": dict(details)}
+    if metrics is not None:
+        data["metrics"] = dict(metrics)
+    write_json(out / "failure.json", data)
 
 
 def read_result(folder: Path) -> Mapping[str, Any] | str | None:

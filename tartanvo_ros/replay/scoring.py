@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from tartanvo_ros.evaluation.association import DEFAULT_MAX_DIFF_NS, DEFAULT_MAX_GAP_NS, associate, interpolate_reference
+from tartanvo_ros.evaluation.errors import DegeneratePointSetError
 from tartanvo_ros.evaluation.evaluate import MIN_POSES, Evaluation, Metrics, evaluate
 from tartanvo_ros.evaluation.metrics import (
     error_statistics,
@@ -31,7 +32,7 @@ from tartanvo_ros.evaluation.metrics import (
     relative_pose_errors,
 )
 from tartanvo_ros.evaluation.trajectory import Trajectory
-from tartanvo_ros.replay.errors import NoOverlapError
+from tartanvo_ros.replay.errors import DegenerateTrajectoryError, NoOverlapError
 from tartanvo_ros.replay.trajectories import PoseSeries
 
 AssociationMode = Literal["interpolate", "nearest"]
@@ -90,11 +91,12 @@ def score(
     frames_total: int | None = None,
     recording_span_ns: tuple[int, int] | None = None,
 ) -> Scored:
-    """Associate, align and score; raises :class:`NoOverlapError` when fewer than 3 poses associate.
+    """Associate, align and score; raises :class:`NoOverlapError` when fewer than 3 poses associate,
+    :class:`DegenerateTrajectoryError` when they cannot be aligned (stationary or collinear positions).
 
-    ``coverage`` is the associated span over the recording's span within the ground truth:
-    ``recording_span_ns`` (first, last input frame; replay) clipped to the ground truth, or the whole
-    ground-truth span (score mode).
+    ``coverage`` is the part of the recording's span within the ground truth that the associated poses span,
+    in [0, 1]: ``recording_span_ns`` (first, last input frame, header stamps as the estimate's; replay) clipped
+    to the ground truth, or the whole ground-truth span (score mode).
     """
     spans = f"estimate {_span(estimate)}, ground truth {_span(gt.trajectory)}"
     if len(estimate) == 0:
@@ -110,15 +112,18 @@ def score(
     if gt.position_only:
         est, ref = _without_rotation(est), _without_rotation(ref)
     total = len(estimate) if frames_total is None else frames_total
-    evaluation = evaluate(est, ref, max_diff_ns=0, frames_total=total)
+    try:
+        evaluation = evaluate(est, ref, max_diff_ns=0, frames_total=total)
+    except DegeneratePointSetError as exc:
+        reason = _degeneracy(exc, len(est))
+        raise DegenerateTrajectoryError(f"cannot align the estimate to the ground truth: {reason}; {spans}") from None
     metrics = dict(evaluation.metrics)
     metrics["frames_tracked"] = len(estimate)
     metrics["tracking_rate"] = len(estimate) / total if total > 0 else 0.0
     first, last = int(gt.trajectory.stamps_ns[0]), int(gt.trajectory.stamps_ns[-1])
     if recording_span_ns is not None:
         first, last = max(first, recording_span_ns[0]), min(last, recording_span_ns[1])
-    span = last - first
-    metrics["coverage"] = float(est.stamps_ns[-1] - est.stamps_ns[0]) / span if span > 0 else 1.0
+    metrics["coverage"] = _coverage(int(est.stamps_ns[0]), int(est.stamps_ns[-1]), first, last)
     metrics["position_only"] = gt.position_only
     metrics["association_interpolated"] = config.mode == "interpolate"
     metrics["association_max_diff_s"] = config.max_diff_ns * 1e-9 if config.mode == "nearest" else None
@@ -126,6 +131,25 @@ def score(
     if gt.position_only:
         metrics.update(_translation_only(evaluation))
     return Scored(evaluation, metrics, est, ref)
+
+
+def _coverage(start: int, end: int, first: int, last: int) -> float:
+    """The fraction of ``[first, last]`` that ``[start, end]`` covers, in [0, 1] (0 if ``last < first``: no span)."""
+    span = last - first
+    if span <= 0:
+        return 1.0 if span == 0 and start <= first <= end else 0.0
+    return min(1.0, max(0.0, (min(end, last) - max(start, first)) / span))
+
+
+def _degeneracy(exc: DegeneratePointSetError, associated: int) -> str:
+    """``"the estimate is stationary (its 12 associated positions are all at one point)"`` and the like."""
+    words = {"all at one point": "stationary", "all on one line": "collinear"}
+    parts = [
+        f"the {what} is {words.get(spread, spread)} (its {associated} associated positions are {spread})"
+        for what, spread in (("estimate", exc.source_spread), ("ground truth", exc.target_spread))
+        if spread
+    ]
+    return " and ".join(parts) or str(exc)
 
 
 def _translation_only(evaluation: Evaluation) -> Metrics:

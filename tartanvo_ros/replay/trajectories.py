@@ -169,7 +169,7 @@ def read_trajectory_file(
             if times is None and rate_hz is None:
                 raise TrajectoryFileError(f"{path} is a KITTI pose file: give a times file (--times) or a frame rate (--rate-hz)")
             return PoseSeries(read_kitti(path, times_path=times, rate_hz=rate_hz), f"{path.name} (KITTI)")
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
+    except (OSError, UnicodeDecodeError, ValueError, OverflowError) as exc:  # ValueError: StampRangeError too
         raise TrajectoryFileError(f"cannot read {what} {path}: {exc}") from None
     raise TrajectoryFileError(
         f"{path}: {columns} columns; expected TUM (8: t x y z qx qy qz qw), KITTI (12) or a EuRoC csv"
