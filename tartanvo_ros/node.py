@@ -382,11 +382,13 @@ class TartanVONode(Node):
                 self._stats.processed((time.perf_counter() - start) * 1e3)
                 return None
             last = self._last_stamp_ns
-            if last is not None and stamp_ns <= last:
+            if last is not None and last - self._config.max_gap_ns <= stamp_ns <= last:
                 raise FrameRejected("bad_stamp", f"stamp {stamp_ns} ns is not after the previous frame's {last} ns")
-            if last is not None and stamp_ns - last > self._config.max_gap_ns:
+            if last is not None and abs(stamp_ns - last) > self._config.max_gap_ns:
+                # forwards: a gap; backwards by more than max_gap_s: a time jump (a looped bag, a restarted clock)
+                jump = "gap of" if stamp_ns > last else "time jumped back by"
                 self._stats.gap_restart()
-                self._log_throttled("gap", f"gap of {(stamp_ns - last) * 1e-9:.3f} s > max_gap_s: pairing restarts here")
+                self._log_throttled("gap", f"{jump} {abs(stamp_ns - last) * 1e-9:.3f} s > max_gap_s: pairing restarts here")
                 self._session.reset()
                 last = None
             step_m = 1.0

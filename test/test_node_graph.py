@@ -316,6 +316,19 @@ def test_long_gap_restarts_pairing(make_graph, frames):
     assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 21 * DT_NS]
 
 
+def test_time_jumping_back_by_more_than_max_gap_restarts_pairing(make_graph, frames):
+    """A looped bag or a restarted clock: the frames after the jump are paired again (not dropped as bad_stamp)."""
+    g = make_graph({"max_gap_s": 0.5})
+    run_frames(g, frames[:2])
+    g.send_and_wait(frames[2], T0_NS - 9 * DT_NS, 3)  # 1 s back (0.9 s before the first frame)
+    g.send_and_wait(frames[3], T0_NS - 8 * DT_NS, 4)
+    odom = wait_odom(g, 2)
+    assert g.counter("gap_restarts") == 1 and g.counter("bad_stamp") == 0
+    assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS - 8 * DT_NS]
+    for m in odom:
+        assert_finite_odometry(m)
+
+
 def test_model_failure_and_non_finite_output_publish_nothing(make_graph, frames):
     import torch
 
