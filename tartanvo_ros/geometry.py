@@ -90,6 +90,24 @@ def se3_inverse(t: npt.ArrayLike) -> FloatArray:
     return make_transform(r.T, -r.T @ m[:3, 3])
 
 
+def body_twist_from_step(T_prev_curr: npt.ArrayLike, dt_s: float) -> "tuple[FloatArray, FloatArray]":
+    """(linear m/s, angular rad/s) of the constant body twist that moves the body by ``T_prev_curr`` in ``dt_s``.
+
+    The SE(3) logarithm over dt: ``angular = rotvec(R) / dt``, ``linear = V(rotvec)^-1 t / dt`` with V the SO(3)
+    left Jacobian. A constant body twist has the same coordinates in the body frame at the start and at the end of
+    the step, so this is the twist "in the child frame" of ``nav_msgs/Odometry`` (``t / dt`` would be the mean
+    velocity in the start frame, off by about half the step's rotation).
+    """
+    m = np.asarray(T_prev_curr, dtype=np.float64)
+    theta_v = rotvec_from_matrix(m[:3, :3])
+    theta = float(np.linalg.norm(theta_v))
+    k = hat(theta_v)
+    # V^-1 = I - K/2 + c K^2 with c = (1 - theta sin(theta) / (2 (1 - cos(theta)))) / theta^2 (-> 1/12 at 0)
+    c = 1.0 / 12.0 + theta**2 / 720.0 if theta < 1e-4 else (1.0 - theta * np.sin(theta) / (2.0 * (1.0 - np.cos(theta)))) / theta**2
+    v_inv = np.eye(3) - 0.5 * k + c * (k @ k)
+    return v_inv @ m[:3, 3] / dt_s, theta_v / dt_s
+
+
 def change_basis(t_in_b: npt.ArrayLike, r_a_b: npt.ArrayLike) -> FloatArray:
     """Express a motion given in basis ``b`` in basis ``a``: ``R T R^-1`` with R = ``r_a_b`` (3x3).
 

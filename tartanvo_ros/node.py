@@ -43,7 +43,7 @@ from msg_adapters.errors import CameraInfoError, ImageLayoutError, MessageFieldE
 from .background import run_ahead
 from .checkpoint import default_checkpoint_path, load_checkpoint
 from .errors import InputError, TartanVOError
-from .geometry import make_transform, matrix_from_quat_xyzw, rotvec_from_matrix
+from .geometry import body_twist_from_step, make_transform, matrix_from_quat_xyzw
 from .node_camera import CameraState, FrameRejected
 from .node_covariance import CovarianceParams, inflation, propagate_pose_covariance, step_covariance, twist_covariance
 from .node_diagnostics import ERROR, OK, WARN, NodeStats, key_values
@@ -454,7 +454,7 @@ class TartanVONode(Node):
         step_cov = step_covariance(self._cov, step_m, k)
         twist_cov = twist_covariance(step_cov, dt_s)
         pose_cov = propagate_pose_covariance(self._pose_cov, previous[:3, :3], delta[:3, 3], step_cov)
-        linear, angular = delta[:3, 3] / dt_s, rotvec_from_matrix(delta[:3, :3]) / dt_s
+        linear, angular = body_twist_from_step(delta, dt_s)
         if not all(np.all(np.isfinite(a)) for a in (T_odom_base, linear, angular, pose_cov, twist_cov)):
             self._integrator.T_odom_base = previous
             raise FrameRejected("non_finite_output", "pose, twist or covariance not finite: step discarded")

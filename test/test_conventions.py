@@ -10,6 +10,8 @@ from tartanvo_ros.errors import InputError
 from tartanvo_ros.geometry import (
     R_BASE_OPTICAL,
     R_TARTAN_OPTICAL,
+    body_twist_from_step,
+    make_transform,
     matrix_from_quat_xyzw,
     matrix_from_rotvec,
     quat_xyzw_from_matrix,
@@ -134,3 +136,20 @@ def test_intrinsics_validation():
         Intrinsics(0.0, 1.0, 1.0, 1.0, 10, 10)
     with pytest.raises(InputError, match="finite"):
         Intrinsics(1.0, 1.0, float("nan"), 1.0, 10, 10)
+
+
+@pytest.mark.parametrize("angular", [(0.0, 0.0, 0.0), (1e-6, -2e-6, 0.5e-6), (0.1, -0.3, 0.2), (0.6, 0.5, -0.7)])
+def test_body_twist_from_step_recovers_a_constant_body_twist(angular):
+    """Integrate a constant body twist in tiny steps (independent of the closed form), then take the step's twist."""
+    linear, angular, dt = np.array([0.8, -0.2, 0.3]), np.array(angular), 0.5
+    n = 20_000
+    h = dt / n
+    small = make_transform(matrix_from_rotvec(angular * h), linear * h)  # exp of the twist over h, to O(h^2)
+    T = np.eye(4)
+    for _ in range(n):
+        T = T @ small
+    got_linear, got_angular = body_twist_from_step(T, dt)
+    np.testing.assert_allclose(got_angular, angular, atol=1e-9)
+    np.testing.assert_allclose(got_linear, linear, atol=1e-5)
+    if np.linalg.norm(angular) > 0.5:  # the mean velocity in the start frame is not the body twist
+        assert np.linalg.norm(T[:3, 3] / dt - linear) > 0.05
