@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -394,3 +395,71 @@ def test_no_frames_names_why_they_were_skipped(recordings, tmp_path):
     with pytest.raises(NoFramesError, match=r"no usable image frame; messages skipped: 12 \(12 missing or unreadable png\)"):
         replay(folder, tmp_path / "o", offline_runner(camera_oracle(small_euroc_spec())))
     assert not (tmp_path / "o").exists()
+
+
+def _reflected_T_BS(text: str) -> str:
+    """T_BS with the first column of its rotation negated: still orthonormal, determinant -1."""
+    data = np.array(EUROC_T_BS_CAM0)
+    data[:3, 0] *= -1
+    return re.sub(r"data: \[[^\]]*\]", "data: [" + ", ".join(repr(float(v)) for v in data.reshape(-1)) + "]", text, count=1)
+
+
+SENSOR_YAML_EDITS = [  # (case, pattern, replacement, fragment of the error) on the synthetic cam0/sensor.yaml
+    ("omni", r"camera_model: pinhole", "camera_model: omni", "camera_model 'omni' is not supported"),
+    ("no_camera_model", r"camera_model: pinhole\n", "", "camera_model missing"),
+    ("8_coefficients", r"distortion_coefficients: \[(.*)\]", r"distortion_coefficients: [\1, 0.001, 0.0, 0.0, 0.0]",
+     "'radial-tangential' needs 4 or 5 distortion_coefficients, got 8"),
+    ("3_coefficients", r"distortion_coefficients: \[([^,]*), ([^,]*), ([^,]*), ([^,]*)\]",
+     r"distortion_coefficients: [\1, \2, \3]", "'radial-tangential' needs 4 or 5 distortion_coefficients, got 3"),
+    ("no_coefficients", r"distortion_coefficients: .*\n", "",
+     "distortion_coefficients missing for distortion_model 'radial-tangential'"),
+    ("equidistant_5", r"distortion_model: radial-tangential\ndistortion_coefficients: \[(.*)\]",
+     r"distortion_model: equidistant\ndistortion_coefficients: [\1, 0.0]",
+     "'equidistant' needs 4 distortion_coefficients, got 5"),
+    ("no_distortion_model", r"distortion_model: radial-tangential\n", "", "distortion_model missing"),
+    ("none_with_coefficients", r"distortion_model: radial-tangential", "distortion_model: none",
+     "distortion_model 'none' with non-zero distortion_coefficients"),
+    ("reflection", None, None, "T_BS rotation has determinant -1"),
+]
+
+
+@pytest.mark.parametrize(("case", "pattern", "replacement", "fragment"), SENSOR_YAML_EDITS, ids=[e[0] for e in SENSOR_YAML_EDITS])
+def test_bad_sensor_yaml_is_rejected_naming_file_and_field(recordings, tmp_path, capsys, case, pattern, replacement, fragment):
+    folder = tmp_path / "euroc"
+    shutil.copytree(recordings["euroc_folder"], folder)
+    yaml_path = folder / "mav0" / "cam0" / "sensor.yaml"
+    text = yaml_path.read_text()
+    edited = _reflected_T_BS(text) if pattern is None else re.sub(pattern, replacement, text, count=1)
+    assert edited != text, case
+    yaml_path.write_text(edited)
+    _fails([str(folder), "--out", str(tmp_path / "o")], NotEuRoCError.EXIT_CODE, capsys, str(yaml_path), fragment)
+    assert not (tmp_path / "o").exists()
+
+
+def test_sensor_yaml_without_distortion_is_accepted(recordings, tmp_path):
+    """distortion_model none: the coefficients may be left out (or all zero)."""
+    from tartanvo_ros.replay.recording import EuRoCRecording
+
+    folder = tmp_path / "euroc"
+    shutil.copytree(recordings["euroc_folder"], folder)
+    yaml_path = folder / "mav0" / "cam0" / "sensor.yaml"
+    lines = [line for line in yaml_path.read_text().splitlines() if not line.startswith("distortion_")]
+    yaml_path.write_text("\n".join([*lines, "distortion_model: none", ""]))
+    with EuRoCRecording(folder) as recording:
+        assert not recording.camera.is_distorted
+
+
+def test_batch_goes_on_after_a_folder_it_must_not_replace(recordings, random_checkpoint, tmp_path, capsys):
+    """An OutputError (the recording's folder is not a results folder) is reported; that folder is left alone and
+    the other recordings are still replayed."""
+    out = tmp_path / "batch"
+    foreign = out / "bag_mcap"
+    foreign.mkdir(parents=True)
+    (foreign / "notes.txt").write_text("mine")
+    assert main(["batch", str(recordings["mcap"]), str(recordings["euroc_folder"]), "--out", str(out), "--checkpoint",
+                 str(random_checkpoint), "--max-frames", "4", "--threads", "1", "--quiet", "--name", "rand"]) == 0
+    assert "bag_mcap: refusing to replace" in capsys.readouterr().err
+    assert [p.name for p in foreign.iterdir()] == ["notes.txt"] and (foreign / "notes.txt").read_text() == "mine"
+    assert json.loads((out / "euroc" / "metrics.json").read_text())["frames_total"] == 4
+    row = next(line for line in (out / "comparison.md").read_text().splitlines() if line.startswith("| rand |"))
+    assert "refusing to replace" in row, row

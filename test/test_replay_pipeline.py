@@ -137,3 +137,39 @@ def test_dis_preset_reaches_the_offline_model_and_the_live_node(recordings, rand
     assert "matcher dis balanced-sparse" in json.loads((out / "metrics.json").read_text())["run"]["checkpoint"]
     command = node_command(LiveConfig(random_checkpoint, dis_preset="balanced-sparse"))
     assert "dis_preset:='balanced-sparse'" in command
+
+
+def test_live_result_puts_the_origin_on_the_frame_the_node_processed():
+    from tartanvo_ros.replay.live import _result
+
+    step = np.eye(4)
+    step[0, 3] = 1.0
+    result = _result([10, 20, 30, 40], {30: step, 40: step @ step}, 1.0, origin=1)
+    assert np.isnan(result.T_odom_base[0]).all() and np.isnan(result.T_odom_base[3]).sum() == 0
+    np.testing.assert_array_equal(result.T_odom_base[1:], [np.eye(4), step, step @ step])
+    assert result.dropped_frames == 1 and result.frames_tracked == 3
+    nothing = _result([10, 20], {}, 1.0, origin=None)  # the node dropped every frame
+    assert nothing.frames_tracked == 0 and nothing.dropped_frames == 2
+
+
+def test_live_origin_is_the_first_frame_the_node_did_not_drop(recordings, random_checkpoint, offline_run, monkeypatch):
+    """The node drops frame 0 (its image does not match the CameraInfo): frame 1 is the odom origin, as offline."""
+    import dataclasses
+
+    from tartanvo_ros.geometry import se3_inverse
+    from tartanvo_ros.replay.live import LiveConfig, run_live
+    from tartanvo_ros.replay.recording import BagRecording
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("ROS_DOMAIN_ID", "93")
+    with BagRecording(recordings["mcap"]) as bag:
+        frames = list(bag.frames("/cam0/image_raw", "/cam0/camera_info", False))[:10]
+    frames[0] = dataclasses.replace(frames[0], image=frames[0].image[:-8], rectified=True)  # size mismatch: dropped
+    result = run_live(iter(frames), LiveConfig(checkpoint=random_checkpoint))
+    assert result.dropped_frames == 1 and result.frames_tracked == 9
+    assert np.isnan(result.T_odom_base[0]).all()
+    np.testing.assert_allclose(result.T_odom_base[1], np.eye(4))
+    live = result.camera_trajectory()
+    offline = read_tum(offline_run / "estimate_tum.txt")  # frames 0..9, origin frame 0
+    np.testing.assert_array_equal(live.stamps_ns, offline.stamps_ns[1:])
+    np.testing.assert_allclose(live.poses, se3_inverse(offline.poses[1]) @ offline.poses[1:], atol=1e-5)

@@ -200,3 +200,27 @@ def test_coverage_uses_header_stamps_and_stays_within_one(recordings, tmp_path):
                      *OFFSET, "--recording", "rec", "--out", str(out), "--min-poses", "3"]) == 0
         assert _metrics(out / "rec" / "full")["coverage"] == 1.0
         assert _metrics(out / "rec" / "half")["coverage"] == pytest.approx(0.5, abs=0.03)
+
+
+def _copy_with_zero_header_stamps(source: Path, target: Path) -> None:
+    """Copy a ROS 2 bag with every message's header stamp set to 0 (log times kept)."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    zero = store.types["builtin_interfaces/msg/Time"](sec=0, nanosec=0)
+    with AnyReader([source], default_typestore=store) as reader, Writer(target, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections}
+        for connection, stamp, raw in reader.messages():
+            msg = reader.deserialize(raw, connection.msgtype)
+            msg.header.stamp = zero
+            writer.write(out[connection.id], stamp, store.serialize_cdr(msg, connection.msgtype))
+
+
+def test_ground_truth_with_zero_header_stamps_falls_back_to_log_times(recordings, tmp_path):
+    """As images do: a zero header stamp becomes the bag's log time (here equal to the original stamps)."""
+    zeroed = tmp_path / "zeroed"
+    _copy_with_zero_header_stamps(recordings["mcap"], zeroed)
+    options = GroundTruthOptions(offset=EUROC_T_BS_CAM0)
+    expected = load_ground_truth(recordings["mcap"], None, options).trajectory
+    got = load_ground_truth(zeroed, None, options).trajectory
+    np.testing.assert_array_equal(got.stamps_ns, expected.stamps_ns)
+    np.testing.assert_allclose(got.poses, expected.poses, atol=1e-12)
+    assert image_span_ns(zeroed) == image_span_ns(recordings["mcap"])

@@ -25,7 +25,7 @@ from tartanvo_ros.network.matching import DIS_PRESETS
 from tartanvo_ros.pipeline import MOTION_SOURCES, PRECISIONS, PipelineConfig
 from tartanvo_ros.evaluation.report import MIN_POSES, Result
 from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
-from tartanvo_ros.replay.errors import NoOverlapError, ReplayError
+from tartanvo_ros.replay.errors import NoOverlapError, OutputError, ReplayError
 from tartanvo_ros.replay.harness import (
     GroundTruthOptions,
     Runner,
@@ -289,9 +289,14 @@ def run_replay(args: argparse.Namespace, batch: bool) -> int:
         except ReplayError as exc:
             failures.append(exc)
             sys.stderr.write(f"{PROG}: {rec}: {_one_line(exc)}\n")
-            if exc.kept_output is None:  # else the run's folder holds its estimate and failure.json already
-                with staged_dir(args.out / rec) as stage:
-                    write_failure(stage, _one_line(exc), {"input": str(path)})
+            # kept_output: the run's folder holds its estimate and failure.json already; OutputError: the folder
+            # cannot be written (or is not ours to replace), so nothing is written there
+            if exc.kept_output is None and not isinstance(exc, OutputError):
+                try:
+                    with staged_dir(args.out / rec) as stage:
+                        write_failure(stage, _one_line(exc), {"input": str(path)})
+                except OutputError as output_exc:
+                    sys.stderr.write(f"{PROG}: {rec}: failure.json not written: {_one_line(output_exc)}\n")
             results[rec] = {system: _one_line(exc)}
             continue
         results[rec] = {system: metrics}

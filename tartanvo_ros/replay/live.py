@@ -111,6 +111,10 @@ class _Recorder:
         """Frames the node processed or dropped (CameraInfo rejections included, as the node counts them)."""
         return self.counters.get("frames_processed", 0) + self.counters.get("dropped_total", 0)
 
+    def processed(self) -> int:
+        """Frames the node processed (not dropped)."""
+        return self.counters.get("frames_processed", 0)
+
 
 def _wait(recorder: _Recorder, predicate: Any, timeout_s: float, process: subprocess.Popen[bytes], what: str, log: Path) -> None:
     deadline = time.monotonic() + timeout_s
@@ -187,6 +191,11 @@ def run_live(
         start = time.perf_counter()
         stamps: list[int] = []
         first_stamp: Optional[int] = None
+        # The odom origin is the first frame the node processes (it answers it with no odometry); frames before
+        # it that the node dropped have no pose. Until it is known, frames go in lockstep whatever the rate, and
+        # rate pacing counts from it.
+        origin: Optional[int] = None
+        pace_from = (start, 0)
         for frame in frames:
             if max_frames is not None and len(stamps) >= max_frames:
                 break
@@ -197,17 +206,23 @@ def run_live(
                 info_pub.publish(_camera_info(CameraInfo, frame, stamp, Header))
                 _wait(recorder, lambda: recorder.counters.get("camera_model_builds", 0) > 0, config.frame_timeout_s,
                       process, "waiting for the node to take the CameraInfo", log)
-            elif config.rate > 0:
-                due = start + (frame.stamp_ns - first_stamp) * 1e-9 / config.rate
+            elif config.rate > 0 and origin is not None:
+                due = pace_from[0] + (frame.stamp_ns - pace_from[1]) * 1e-9 / config.rate
                 time.sleep(max(0.0, due - time.perf_counter()))
             with recorder.cond:
                 handled_before = recorder.handled()
+                processed_before = recorder.processed()
             encoding = "mono8" if pixels.ndim == 2 else "bgr8"
             image_pub.publish(numpy_to_image(pixels, encoding, Image, stamp_ns=frame.stamp_ns, frame_id="camera_optical_frame"))
             stamps.append(frame.stamp_ns)
-            if config.rate <= 0:
+            if config.rate <= 0 or origin is None:
                 _wait(recorder, lambda s=frame.stamp_ns, h=handled_before: s in recorder.odom or recorder.handled() > h,
                       config.frame_timeout_s, process, f"waiting for the node to handle frame {len(stamps)}", log)
+            if origin is None:
+                with recorder.cond:  # no odometry before the origin: the counters tell this frame's fate
+                    if recorder.processed() > processed_before:
+                        origin = len(stamps) - 1
+                        pace_from = (time.perf_counter(), frame.stamp_ns)
             if progress is not None:
                 progress(len(stamps))
         if not stamps:
@@ -227,16 +242,18 @@ def run_live(
         executor.shutdown()
         rclpy.try_shutdown(context=context)
         log.unlink(missing_ok=True)
-    return _result(stamps, recorder.odom, runtime)
+    return _result(stamps, recorder.odom, runtime, origin)
 
 
-def _result(stamps: list[int], odom: dict[int, FloatArray], runtime_s: float) -> RunResult:
-    """RunResult of the recorded odometry: the first frame is the origin, frames without odometry are NaN."""
+def _result(stamps: list[int], odom: dict[int, FloatArray], runtime_s: float, origin: Optional[int]) -> RunResult:
+    """RunResult of the recorded odometry: ``stamps[origin]`` is the identity (None: the node processed no frame),
+    frames without odometry are NaN and count as dropped."""
     poses = np.full((len(stamps), 4, 4), np.nan)
-    poses[0] = np.eye(4)
-    for i, stamp in enumerate(stamps[1:], start=1):
-        if stamp in odom:
+    for i, stamp in enumerate(stamps):
+        if i == origin:
+            poses[i] = np.eye(4)
+        elif stamp in odom:
             poses[i] = odom[stamp]
-    dropped = sum(1 for s in stamps[1:] if s not in odom)
+    dropped = sum(1 for i, s in enumerate(stamps) if i != origin and s not in odom)
     T_base_cam = transform_from_camera_to_base(DEFAULT_CAMERA_TO_BASE)
     return RunResult(np.asarray(stamps, dtype=np.int64), poses, T_base_cam, 0, runtime_s, dropped)

@@ -319,28 +319,55 @@ def euroc_T_BS(sensor: dict[str, Any], path: Path) -> FloatArray:
         raise NotEuRoCError(f"{path}: T_BS missing or not 16 numbers ({exc})") from None
     if not np.allclose(data[3], [0, 0, 0, 1]) or not np.allclose(data[:3, :3] @ data[:3, :3].T, np.eye(3), atol=1e-4):
         raise NotEuRoCError(f"{path}: T_BS is not a rigid transform: {data.tolist()}")
+    det = float(np.linalg.det(data[:3, :3]))
+    if det <= 0.0:
+        raise NotEuRoCError(f"{path}: T_BS rotation has determinant {det:.6g} (a reflection, not a rotation): {data.tolist()}")
     return data
 
 
 def euroc_camera_model(sensor: dict[str, Any], path: Path) -> CameraModel:
     """The camera model of a EuRoC camera ``sensor.yaml`` (via a Jazzy ``CameraInfo``, as a bag would carry it).
 
-    ``radial-tangential`` -> ``plumb_bob`` with k3 = 0; ``equidistant`` stays; ``R = I``, ``P = [K | 0]``.
+    ``camera_model`` must be ``pinhole``; ``distortion_model`` ``radial-tangential`` (k1 k2 p1 p2 [k3]) ->
+    ``plumb_bob`` with k3 = 0 if absent; ``equidistant`` (k1..k4) stays; ``none`` (no coefficients, or all zero).
+    ``R = I``, ``P = [K | 0]``.
     """
     from rosbags.typesys import Stores, get_typestore
 
     try:
         fx, fy, cx, cy = (float(v) for v in sensor["intrinsics"])
         width, height = (int(v) for v in sensor["resolution"])
-        model = str(sensor.get("distortion_model", "none"))
-        coeffs = [float(v) for v in sensor.get("distortion_coefficients", [])]
     except (KeyError, TypeError, ValueError) as exc:
-        raise NotEuRoCError(f"{path}: intrinsics/resolution/distortion missing or malformed ({exc})") from None
+        raise NotEuRoCError(f"{path}: intrinsics/resolution missing or malformed ({exc})") from None
+    if "camera_model" not in sensor:
+        raise NotEuRoCError(f"{path}: camera_model missing (only 'pinhole' is supported)")
+    if sensor["camera_model"] != "pinhole":
+        raise NotEuRoCError(f"{path}: camera_model {sensor['camera_model']!r} is not supported (only 'pinhole')")
+    if "distortion_model" not in sensor:
+        raise NotEuRoCError(f"{path}: distortion_model missing (radial-tangential, equidistant or none)")
+    model = str(sensor["distortion_model"])
     names = {"radial-tangential": "plumb_bob", "equidistant": "equidistant", "none": ""}
     if model not in names:
         raise NotEuRoCError(f"{path}: unsupported distortion_model {model!r} (known: {sorted(names)})")
-    if model == "radial-tangential":
-        coeffs = (coeffs + [0.0] * 5)[:5]
+    raw = sensor.get("distortion_coefficients")
+    if raw is None and model != "none":
+        raise NotEuRoCError(f"{path}: distortion_coefficients missing for distortion_model {model!r}")
+    try:
+        coeffs = [float(v) for v in (raw if raw is not None else [])]
+    except (TypeError, ValueError) as exc:
+        raise NotEuRoCError(f"{path}: distortion_coefficients is not a list of numbers: {raw!r} ({exc})") from None
+    counts = {"radial-tangential": (4, 5), "equidistant": (4,)}
+    if model in counts and len(coeffs) not in counts[model]:
+        raise NotEuRoCError(
+            f"{path}: distortion_model {model!r} needs {' or '.join(map(str, counts[model]))} distortion_coefficients, "
+            f"got {len(coeffs)}: {coeffs}"
+        )
+    if model == "none":
+        if any(c != 0.0 for c in coeffs):
+            raise NotEuRoCError(f"{path}: distortion_model 'none' with non-zero distortion_coefficients {coeffs}")
+        coeffs = []
+    elif model == "radial-tangential":
+        coeffs = (coeffs + [0.0])[:5]
     types = get_typestore(Stores.ROS2_JAZZY).types
     header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="cam0")
     roi = types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)

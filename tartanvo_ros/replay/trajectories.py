@@ -97,10 +97,13 @@ def pose_from_msg(msg: Any, msgtype: str) -> FloatArray:
 
 
 def series_from_bag_topic(bag: BagRecording, topic: str, msgtype: str) -> PoseSeries:
-    """The poses of one topic (header stamps), sorted; repeated stamps keep the first message."""
+    """The poses of one topic, sorted; repeated stamps keep the first message.
+
+    Stamps as frames get them (see ``recording._decode_frame``): the header stamp, else (zero) the bag's log time.
+    """
     stamps: list[int] = []
     poses: list[FloatArray] = []
-    for _, _, msg in bag.messages([topic]):
+    for _, bag_ns, msg in bag.messages([topic]):
         try:
             stamp = header_stamp_ns(msg)
             pose = pose_from_msg(msg, msgtype)
@@ -108,7 +111,7 @@ def series_from_bag_topic(bag: BagRecording, topic: str, msgtype: str) -> PoseSe
             bag.skipped.add(f"unusable {topic} message")
             continue
         if np.all(np.isfinite(pose)):
-            stamps.append(stamp)
+            stamps.append(stamp if stamp > 0 else bag_ns)
             poses.append(pose)
     if not stamps:
         raise GroundTruthError(f"{bag.path}: topic {topic} holds no usable pose")
