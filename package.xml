@@ -25,14 +25,15 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- Not packaged by rosdep on every platform; installed from PyPI (see README). -->
-  <exec_depend>python3-pytorch-pip</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <!-- Optional at run time: used when importable. -->
-  <exec_depend>tf2_ros</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <!-- torch, rosbags and mcap have no rosdep keys that install the right build (rosdep's torch rule pip-installs
+       the multi-GB CUDA build system-wide): install them with pip into a venv, see README "Real ROS 2 Jazzy install". -->
+  <!-- Optional at run time: used when importable. tf2_ros_py is the Python tf2_ros module. -->
+  <exec_depend>tf2_ros_py</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

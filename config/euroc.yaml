@@ -11,7 +11,7 @@
     cy: 248.375
     distortion: [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0]
     rectified_input: "auto"          # /cam0/image_raw is not image_rect*: undistort with the parameters or CameraInfo
-    # Bag replay: reliable delivery of every image is fine (the node still keeps only the newest pending frame).
+    # Camera drivers and `ros2 bag play` publish images best-effort or reliable; best_effort matches both.
     qos_reliability: "best_effort"
     scale_source: "none"             # monocular: unit-length steps (up to scale); EuRoC has no wheel odometry
     max_gap_s: 0.5                   # 20 Hz stream: a 0.5 s hole restarts pairing
