@@ -51,6 +51,8 @@ class ModelMetadata:
             raise CheckpointError(f"metadata.matcher must be one of {MATCHERS}, got {self.matcher!r}")
         if len(self.pose_std) != 6:
             raise CheckpointError(f"metadata.pose_std must have 6 numbers, got {list(self.pose_std)}")
+        if self.flow_norm != FLOW_NORM:  # the matchers and the pose network's input scaling are built for it
+            raise CheckpointError(f"metadata.flow_norm must be {FLOW_NORM} (the published network's), got {self.flow_norm}")
 
 
 def build_model(meta: ModelMetadata) -> VONet:

@@ -169,3 +169,11 @@ def test_project_format_architecture_mismatch_is_reported(tmp_path):
     torch.save(raw, path)
     with pytest.raises(CheckpointError, match="shape mismatch"):
         load_checkpoint(path)
+
+
+def test_metadata_rejects_a_flow_norm_the_network_is_not_built_for():
+    from tartanvo_ros.checkpoint import ModelMetadata
+
+    with pytest.raises(CheckpointError, match="flow_norm must be 20"):
+        ModelMetadata(matcher="dis", pose_width=0.25, flow_norm=10.0)
+    assert ModelMetadata(matcher="dis", pose_width=0.25).flow_norm == 20.0

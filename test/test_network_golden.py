@@ -170,7 +170,7 @@ def test_posenet_width_option_scales_channels():
 
 
 def test_bf16_matching_deviates_from_the_golden_flow_by_the_measured_amount(golden_model, golden_inputs):
-    """precision='bf16' (autocast around the matcher, as VOSession does): README records 0.20 px median EPE here."""
+    """precision='bf16' (autocast around the matcher, as VOSession does): README records 0.19 px median EPE here."""
     im1, im2, layer = golden_inputs
     with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
         flow = golden_model.flowNet.decode(golden_model.encode(im1), golden_model.encode(im2)).float()

@@ -72,3 +72,22 @@ def test_cached_kernels_follow_weights_loaded_in_inference_mode():
     reference = _net(0.25, 8)
     assert _rel(fast, _default_layout(reference, x)) < 1e-5
     assert _rel(fast, before) > 1e-3
+
+
+@pytest.mark.parametrize("update", ["foreach_adam", "data_copy"])
+def test_cached_kernels_follow_updates_that_bypass_the_version_counter(update):
+    """foreach/fused optimiser steps and ``p.data.copy_`` leave the version counter: the eval() switch clears the cache."""
+    net, x = _net(0.25, 9), _input(10)
+    with torch.inference_mode():
+        net(x)
+    net.train()
+    if update == "foreach_adam":
+        net(_input(11, 2)).square().sum().backward()
+        torch.optim.Adam(net.parameters(), lr=0.05, foreach=True).step()
+    else:
+        for p, q in zip(net.parameters(), _net(0.25, 12).parameters()):
+            p.data.copy_(q.data)
+    net.eval()
+    with torch.inference_mode():
+        fast = net(x)
+    assert _rel(fast, _default_layout(net, x)) < 1e-5

@@ -1,9 +1,11 @@
 """Tensors derived from a module's weights for fast inference, recomputed whenever the weights change.
 
 PWC-Net keeps its Winograd-transformed kernels here, VOFlowRes its channels-last kernels. A derived tensor is
-keyed by the weight's storage and version counter, so an optimiser step or an in-place copy recomputes it; the
-cache is also cleared on ``load_state_dict`` and on device/dtype moves (``_apply``), which is what changes weights
-made in inference mode (inference tensors have no version counter).
+keyed by the weight's storage and version counter, so an in-place update through autograd-visible ops (a
+single-tensor optimiser step, ``p.copy_``) recomputes it. The cache is also cleared on ``load_state_dict``, on
+device/dtype moves (``_apply``) and on every ``train()``/``eval()`` switch: updates that bypass the version counter
+(``p.data.copy_``, foreach/fused optimiser steps, weights changed in inference mode, whose tensors have no version
+counter) are picked up there, as in the usual train -> eval loop.
 """
 from __future__ import annotations
 
@@ -28,6 +30,10 @@ class DerivedWeights(nn.Module):
     def _apply(self, fn, recurse=True):  # type: ignore[no-untyped-def]
         self._derived.clear()
         return super()._apply(fn, recurse)
+
+    def train(self, mode: bool = True) -> "DerivedWeights":
+        self._derived.clear()
+        return super().train(mode)
 
     def derived(self, key: Hashable, weight: torch.Tensor, fn: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
         """``fn(weight)`` (computed without autograd), cached under ``key`` (a layer name or the layer) while the

@@ -73,19 +73,22 @@ def warp(x: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
     """Backward-warp ``x`` (B, C, H, W) by ``flow`` (B, 2, H, W) in pixels of x; zero where sampling leaves the image.
 
     Same rule as the published network: bilinear ``grid_sample`` with ``align_corners=True`` and a
-    validity mask thresholded at 0.9999.
+    validity mask thresholded at 0.9999. The sample positions and the sampling are at least fp32 (under bf16
+    autocast too: bf16 cannot resolve sub-pixel positions beyond x = 128); the result has ``x``'s dtype.
     """
     b, _, h, w = x.shape
+    dtype = torch.promote_types(x.dtype, torch.float32)
     ys, xs = torch.meshgrid(
-        torch.arange(h, device=x.device, dtype=x.dtype), torch.arange(w, device=x.device, dtype=x.dtype), indexing="ij"
+        torch.arange(h, device=x.device, dtype=dtype), torch.arange(w, device=x.device, dtype=dtype), indexing="ij"
     )
+    flow = flow.to(dtype)
     gx = 2.0 * (xs + flow[:, 0]) / max(w - 1, 1) - 1.0
     gy = 2.0 * (ys + flow[:, 1]) / max(h - 1, 1) - 1.0
     grid = torch.stack((gx, gy), dim=3)
-    out = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
-    ones = torch.ones((b, 1, h, w), device=x.device, dtype=x.dtype)
+    out = F.grid_sample(x.to(dtype), grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    ones = torch.ones((b, 1, h, w), device=x.device, dtype=dtype)
     mask = F.grid_sample(ones, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
-    return out * (mask >= 0.9999).to(x.dtype)
+    return (out * (mask >= 0.9999).to(dtype)).to(x.dtype)
 
 
 class PWCDCNet(DerivedWeights):
