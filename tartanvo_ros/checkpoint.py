@@ -71,6 +71,9 @@ def _read(path: Path) -> Any:
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
+        if "unsupported global" not in str(exc).lower():  # garbage ("Unsupported operand", "invalid load key")
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise CheckpointError(f"cannot read {path}: corrupt or not a PyTorch checkpoint ({first})") from exc
         raise CheckpointError(
             f"refused to load {path}: it holds pickled objects other than tensors and plain containers "
             f"(weights_only loading; such a file could run code). Details: {exc}"
@@ -107,6 +110,9 @@ def _check_state(model: nn.Module, state: Mapping[str, Any], path: Path) -> Dict
         problems.append(f"{len(shapes)} shape mismatch(es): {shapes[:5]}")
     if problems:
         raise CheckpointError(f"{path} does not fit the network: " + "; ".join(problems))
+    not_float = [f"{k} ({state[k].dtype})" for k, v in expected.items() if v.is_floating_point() and not state[k].is_floating_point()]
+    if not_float:
+        raise CheckpointError(f"{path}: integer or boolean tensors where the network has float weights: {not_float[:5]}")
     bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
     if bad:
         raise CheckpointError(f"{path}: non-finite weights in {bad[:5]}")

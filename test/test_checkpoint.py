@@ -177,3 +177,19 @@ def test_metadata_rejects_a_flow_norm_the_network_is_not_built_for():
     with pytest.raises(CheckpointError, match="flow_norm must be 20"):
         ModelMetadata(matcher="dis", pose_width=0.25, flow_norm=10.0)
     assert ModelMetadata(matcher="dis", pose_width=0.25).flow_norm == 20.0
+
+
+def test_random_bytes_are_reported_as_not_a_checkpoint_not_as_unsafe_objects(tmp_path):
+    junk = tmp_path / "junk.pkl"
+    junk.write_bytes(bytes(range(256)) * 8)
+    with pytest.raises(CheckpointError, match="cannot read .*not a PyTorch checkpoint") as info:
+        load_checkpoint(junk)
+    assert "could run code" not in str(info.value)
+
+
+def test_integer_tensors_in_place_of_float_weights_are_rejected(tmp_path):
+    state = deterministic_state_dict()
+    key = "flowPoseNet.voflow_rot.2.bias"
+    state[key] = state[key].round().to(torch.int32)
+    with pytest.raises(CheckpointError, match=r"integer or boolean tensors.*voflow_rot\.2\.bias \(torch\.int32\)"):
+        load_checkpoint(_save_modified(tmp_path, state, "int.pkl"))
