@@ -130,9 +130,14 @@ def _metadata_from(raw: Mapping[str, Any], path: Path) -> ModelMetadata:
     if unknown:
         raise CheckpointError(f"{path}: unknown metadata field(s) {sorted(unknown)}")
     values = dict(meta)
-    if "pose_std" in values:
-        values["pose_std"] = tuple(float(x) for x in values["pose_std"])
-    return ModelMetadata(**values)
+    try:
+        if "pose_std" in values:
+            values["pose_std"] = tuple(float(x) for x in values["pose_std"])
+        return ModelMetadata(**values)
+    except CheckpointError as exc:
+        raise CheckpointError(f"{path}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: invalid metadata ({exc})") from None
 
 
 def read_checkpoint(path: PathLike) -> "tuple[ModelMetadata, Dict[str, torch.Tensor]]":
@@ -163,7 +168,10 @@ def load_checkpoint(
     (a DIS matcher only). The model carries its ``ModelMetadata`` as ``model.metadata``.
     """
     meta, state = read_checkpoint(path)
-    model = build_model(meta)
+    try:
+        model = build_model(meta)
+    except ValueError as exc:  # e.g. a pose_width or dis_preset the architecture does not accept
+        raise CheckpointError(f"{path}: metadata describes no buildable model ({exc})") from None
     checked = _check_state(model, state, Path(path))
     model.load_state_dict(checked, strict=True)
     if matcher is not None and matcher != meta.matcher:

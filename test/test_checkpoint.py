@@ -193,3 +193,19 @@ def test_integer_tensors_in_place_of_float_weights_are_rejected(tmp_path):
     state[key] = state[key].round().to(torch.int32)
     with pytest.raises(CheckpointError, match=r"integer or boolean tensors.*voflow_rot\.2\.bias \(torch\.int32\)"):
         load_checkpoint(_save_modified(tmp_path, state, "int.pkl"))
+
+
+@pytest.mark.parametrize(
+    "field,value,match",
+    [("pose_width", -1.0, "no buildable model.*width"), ("dis_preset", "turbo", "no buildable model.*unknown DIS preset"),
+     ("pose_std", ["a"] * 6, "invalid metadata"), ("matcher", "sift", "metadata.matcher must be one of")],
+)
+def test_bad_metadata_values_are_checkpoint_errors(tmp_path, field, value, match):
+    model = build_model(ModelMetadata(matcher="dis", pose_width=0.25, dis_preset="balanced"))
+    path = tmp_path / "model.pt"
+    save_checkpoint(model, ModelMetadata(matcher="dis", pose_width=0.25, dis_preset="balanced"), path)
+    payload = torch.load(path, weights_only=True)
+    payload["metadata"][field] = value
+    torch.save(payload, path)
+    with pytest.raises(CheckpointError, match=match):
+        load_checkpoint(path)
