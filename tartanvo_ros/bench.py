@@ -56,7 +56,7 @@ import torch
 from .checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 from .network import VONet, correlation, correlation_reference
 from .network.pwcnet import FLOW_NORM
-from .pipeline import PipelineConfig, VOSession, pipelined, recommended_opencv_threads, recommended_torch_threads
+from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads, use_recommended_opencv_threads
 from .preprocess import Intrinsics
 from .runtime import keep_freed_memory
 
@@ -306,10 +306,8 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             session = VOSession(model, PipelineConfig(device=device_name, motion=motion))
             frames_np, k = _rendered_frames(repeats + 2)
             if name.endswith("-pipelined"):
-                opencv_threads = recommended_opencv_threads(model)
-                if opencv_threads is not None:  # as the offline replay (each case runs in its own process)
-                    cv2.setNumThreads(opencv_threads)
-                result["opencv_threads"] = cv2.getNumThreads()
+                # as the offline replay (each case runs in its own process)
+                result["opencv_threads"] = use_recommended_opencv_threads(model)
                 times = _time_pipelined(session, frames_np, k)
             else:
                 session.process(frames_np[0], 0, k)

@@ -366,6 +366,15 @@ def recommended_opencv_threads(model: VONet, cpu_count: Optional[int] = None) ->
     return None
 
 
+def use_recommended_opencv_threads(model: VONet) -> int:
+    """Set OpenCV's thread count process-wide to ``recommended_opencv_threads`` (when it has one); returns the count
+    in effect. For processes that run ``pipelined`` (offline replay, its benchmarks), not the node."""
+    threads = recommended_opencv_threads(model)
+    if threads is not None:
+        cv2.setNumThreads(threads)
+    return int(cv2.getNumThreads())
+
+
 _Admitted = Union["Future[MatchedPair]", None, InputError]
 
 

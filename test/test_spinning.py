@@ -1,9 +1,11 @@
 """SpinThread: an executor spun in the background stops before the executor shuts down (no wait-set race)."""
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import time
+from typing import Any, Iterator
 
 import pytest
 
@@ -13,15 +15,25 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 rclpy = pytest.importorskip("rclpy")
 
 
-def test_stop_leaves_the_executor_before_shutdown_and_callbacks_ran():
-    from rclpy.executors import SingleThreadedExecutor
-
+@contextlib.contextmanager
+def _context_and_thread_errors() -> Iterator["tuple[Any, list]"]:
+    """A fresh rclpy context (localhost, its own domain) and the exceptions any thread raised meanwhile."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=97)
     errors: list = []
     previous_hook = threading.excepthook
     threading.excepthook = lambda args: errors.append(args.exc_value)
     try:
+        yield ctx, errors
+    finally:
+        threading.excepthook = previous_hook
+        ctx.try_shutdown()
+
+
+def test_stop_leaves_the_executor_before_shutdown_and_callbacks_ran():
+    from rclpy.executors import SingleThreadedExecutor
+
+    with _context_and_thread_errors() as (ctx, errors):
         node = rclpy.create_node("spin_test", context=ctx)
         ticks: list = []
         node.create_timer(0.01, lambda: ticks.append(time.monotonic()))
@@ -41,9 +53,6 @@ def test_stop_leaves_the_executor_before_shutdown_and_callbacks_ran():
         node.destroy_node()
         time.sleep(0.05)
         assert len(ticks) >= 3 and len(ticks) == count  # callbacks ran while spinning, none after stop
-    finally:
-        threading.excepthook = previous_hook
-        ctx.try_shutdown()
     assert errors == []
 
 
@@ -53,12 +62,7 @@ def test_context_shut_down_during_the_wait_ends_spinning_quietly(monkeypatch):
     from rclpy.executors import SingleThreadedExecutor
 
     monkeypatch.setattr(spinning, "SPIN_STEP_S", 2.0)  # the thread is inside the wait when the context goes down
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=97)
-    errors: list = []
-    previous_hook = threading.excepthook
-    threading.excepthook = lambda args: errors.append(args.exc_value)
-    try:
+    with _context_and_thread_errors() as (ctx, errors):
         node = rclpy.create_node("spin_shutdown_test", context=ctx)
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(node)
@@ -71,7 +75,4 @@ def test_context_shut_down_during_the_wait_ends_spinning_quietly(monkeypatch):
         spinner.stop()
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
-    finally:
-        threading.excepthook = previous_hook
-        ctx.try_shutdown()
     assert errors == []

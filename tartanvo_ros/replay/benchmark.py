@@ -73,15 +73,14 @@ class _NoMotion:
 
 def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, dis_preset: Optional[str] = None) -> dict[str, Any]:
     """Build the recording in a temp folder, time the stages, return the numbers."""
-    import cv2
     import torch
 
     from tartanvo_ros.pipeline import (
         PipelineConfig,
         VOSession,
         recommended_matching_workers,
-        recommended_opencv_threads,
         recommended_torch_threads,
+        use_recommended_opencv_threads,
     )
     from tartanvo_ros.replay.harness import offline_runner, replay
     from tartanvo_ros.replay.offline import PipelineMotion, run_offline
@@ -97,9 +96,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
         model, model_desc = _model(checkpoint, dis_preset)
         threads = threads or recommended_torch_threads(model)
         torch.set_num_threads(threads)
-        opencv_threads = recommended_opencv_threads(model)
-        if opencv_threads is not None:  # as tartanvo-replay does
-            cv2.setNumThreads(opencv_threads)
+        opencv_threads = use_recommended_opencv_threads(model)  # as tartanvo-replay does
         keep_freed_memory()  # as tartanvo-replay does
         runner = offline_runner(PipelineMotion(VOSession(model, PipelineConfig())))
         start, cpu_start = time.perf_counter(), time.process_time()
@@ -111,7 +108,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
         "model": model_desc,
         "torch_threads": threads,
         "matching_workers": recommended_matching_workers(model),
-        "opencv_threads": cv2.getNumThreads(),
+        "opencv_threads": opencv_threads,
         "cpu": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
         "read_rectify_s": round(read_rectify_s, 2),

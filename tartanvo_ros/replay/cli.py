@@ -224,19 +224,16 @@ def _check_checkpoint(args: argparse.Namespace, checkpoint: Path) -> None:
 def _offline_runner(args: argparse.Namespace, checkpoint: Path, details: dict[str, Any]) -> Runner:
     """Load the model and build the in-process runner; adds the model's description to ``details``."""
     _check_checkpoint(args, checkpoint)
-    import cv2
     import torch
 
     from tartanvo_ros.checkpoint import ModelMetadata, load_checkpoint
-    from tartanvo_ros.pipeline import PipelineConfig, VOSession, recommended_opencv_threads, recommended_torch_threads
+    from tartanvo_ros.pipeline import PipelineConfig, VOSession, recommended_torch_threads, use_recommended_opencv_threads
     from tartanvo_ros.replay.offline import PipelineMotion, run_offline
     from tartanvo_ros.runtime import keep_freed_memory
 
     model = load_checkpoint(checkpoint, device=args.device, matcher=args.matcher, dis_preset=args.dis_preset)
     torch.set_num_threads(args.threads or recommended_torch_threads(model))
-    opencv_threads = recommended_opencv_threads(model)
-    if opencv_threads is not None:
-        cv2.setNumThreads(opencv_threads)
+    use_recommended_opencv_threads(model)
     keep_freed_memory()
     config = PipelineConfig(device=args.device, motion=args.motion, precision=args.precision)
     VOSession(model, config)  # checks the options against the model (e.g. bf16 needs a matching network) before reading

@@ -27,8 +27,9 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from msg_adapters import CameraModel, header_stamp_ns, image_to_mono8_or_bgr8, is_rectified_topic
+from msg_adapters import DISTORTION_COEFFICIENTS, CameraModel, header_stamp_ns, image_to_mono8_or_bgr8, is_rectified_topic
 from msg_adapters.errors import MsgAdapterError
+from tartanvo_ros.evaluation.io import INT64_MAX, INT64_MIN
 from tartanvo_ros.replay.errors import NotEuRoCError, RecordingError, TopicError
 
 FloatArray = npt.NDArray[np.float64]
@@ -217,15 +218,14 @@ class BagRecording:
         return (min(times), max(times)) if times else None
 
     def header_stamp_span(self, topic: str) -> Optional[tuple[int, int]]:
-        """First and last stamp (ns) of ``topic``'s messages as frames get them (header stamp, else the log time:
-        see :func:`_decode_frame`); None if it has none. Decodes each message (its pixels are not converted)."""
+        """First and last stamp (ns) of ``topic``'s messages as frames get them (:func:`message_stamp_ns`); None if
+        it has none. Decodes each message (its pixels are not converted)."""
         stamps: list[int] = []
         for _, bag_ns, msg in self.messages([topic]):
             try:
-                stamp_ns = header_stamp_ns(msg)
+                stamps.append(message_stamp_ns(msg, bag_ns))
             except MsgAdapterError:
                 continue
-            stamps.append(stamp_ns if stamp_ns > 0 else bag_ns)
         return (min(stamps), max(stamps)) if stamps else None
 
     def frames(
@@ -283,16 +283,23 @@ def _read_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
+def message_stamp_ns(msg: Any, bag_ns: int) -> int:
+    """A bag message's stamp: its header stamp, or the bag's log time ``bag_ns`` where the header stamp is zero
+    (drivers that leave it unset). Raises ``MsgAdapterError`` for an unusable header."""
+    stamp_ns = header_stamp_ns(msg)
+    return stamp_ns if stamp_ns > 0 else bag_ns
+
+
 def _decode_frame(msg: Any, bag_ns: int, camera: CameraModel, rectified: bool) -> Optional[RawFrame]:
     """A RawFrame of an Image message, or None if its pixels, size or stamp are unusable."""
     try:
         image = image_to_mono8_or_bgr8(msg)
-        stamp_ns = header_stamp_ns(msg)
+        stamp_ns = message_stamp_ns(msg, bag_ns)
     except MsgAdapterError:
         return None
     if image.shape[:2] != (camera.height, camera.width):
         return None
-    return RawFrame(stamp_ns if stamp_ns > 0 else bag_ns, np.ascontiguousarray(image), camera, rectified)
+    return RawFrame(stamp_ns, np.ascontiguousarray(image), camera, rectified)
 
 
 def read_euroc_yaml(path: Path) -> dict[str, Any]:
@@ -356,10 +363,10 @@ def euroc_camera_model(sensor: dict[str, Any], path: Path) -> CameraModel:
         coeffs = [float(v) for v in (raw if raw is not None else [])]
     except (TypeError, ValueError) as exc:
         raise NotEuRoCError(f"{path}: distortion_coefficients is not a list of numbers: {raw!r} ({exc})") from None
-    counts = {"radial-tangential": (4, 5), "equidistant": (4,)}
-    if model in counts and len(coeffs) not in counts[model]:
+    counts = DISTORTION_COEFFICIENTS.get(names[model])  # the CameraInfo model's: plumb_bob (4, 5), equidistant (4,)
+    if counts is not None and len(coeffs) not in counts:
         raise NotEuRoCError(
-            f"{path}: distortion_model {model!r} needs {' or '.join(map(str, counts[model]))} distortion_coefficients, "
+            f"{path}: distortion_model {model!r} needs {' or '.join(map(str, counts))} distortion_coefficients, "
             f"got {len(coeffs)}: {coeffs}"
         )
     if model == "none":
@@ -423,7 +430,7 @@ class EuRoCRecording:
                     rows.append((int(fields[0]), cam0 / "data" / fields[1]))
                 except (ValueError, IndexError):
                     raise NotEuRoCError(f"{cam0 / 'data.csv'}:{number}: expected 'timestamp_ns,filename', got {line!r}") from None
-                if not -(2**63) <= rows[-1][0] < 2**63:
+                if not INT64_MIN <= rows[-1][0] <= INT64_MAX:
                     raise NotEuRoCError(f"{cam0 / 'data.csv'}:{number}: timestamp {fields[0]} ns is out of the int64 range")
         return sorted(rows)
 

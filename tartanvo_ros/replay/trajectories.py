@@ -19,13 +19,12 @@ from typing import Any, Optional
 import numpy as np
 import numpy.typing as npt
 
-from msg_adapters import header_stamp_ns
 from msg_adapters.errors import MsgAdapterError
 from tartanvo_ros.evaluation.io import read_euroc_groundtruth, read_kitti, read_tum
 from tartanvo_ros.evaluation.trajectory import Trajectory
 from tartanvo_ros.geometry import make_transform, matrix_from_quat_xyzw
 from tartanvo_ros.replay.errors import GroundTruthError, TopicError, TrajectoryFileError
-from tartanvo_ros.replay.recording import BagRecording, format_topics, is_bag, pick_topic
+from tartanvo_ros.replay.recording import BagRecording, format_topics, is_bag, message_stamp_ns, pick_topic
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -99,19 +98,19 @@ def pose_from_msg(msg: Any, msgtype: str) -> FloatArray:
 def series_from_bag_topic(bag: BagRecording, topic: str, msgtype: str) -> PoseSeries:
     """The poses of one topic, sorted; repeated stamps keep the first message.
 
-    Stamps as frames get them (see ``recording._decode_frame``): the header stamp, else (zero) the bag's log time.
+    Stamps as frames get them (``recording.message_stamp_ns``): the header stamp, else (zero) the bag's log time.
     """
     stamps: list[int] = []
     poses: list[FloatArray] = []
     for _, bag_ns, msg in bag.messages([topic]):
         try:
-            stamp = header_stamp_ns(msg)
+            stamp = message_stamp_ns(msg, bag_ns)
             pose = pose_from_msg(msg, msgtype)
         except (MsgAdapterError, ValueError, AttributeError):
             bag.skipped.add(f"unusable {topic} message")
             continue
         if np.all(np.isfinite(pose)):
-            stamps.append(stamp if stamp > 0 else bag_ns)
+            stamps.append(stamp)
             poses.append(pose)
     if not stamps:
         raise GroundTruthError(f"{bag.path}: topic {topic} holds no usable pose")
