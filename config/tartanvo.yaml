@@ -33,6 +33,8 @@
     publish_path: false
     # Poses kept in /tartanvo/path (oldest dropped)
     path_max_length: 1000
+    # Transport of the image input: 'raw' (sensor_msgs/Image on 'image') or 'compressed' (sensor_msgs/CompressedImage, JPEG or PNG, on the resolved 'image' topic + '/compressed', as image_transport names it)
+    image_transport: "raw"
     # Reliability of the image subscription ('best_effort' matches every publisher; 'reliable' only reliable ones). camera_info, scale and speed are always best effort (plus a latched camera_info subscription)
     qos_reliability: "best_effort"
     # History depth of the input subscriptions (the worker keeps only the newest image)

@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from msg_adapters._fields import get_field, get_float_array_field, get_int_field
+from msg_adapters.compressed import base_image_topic
 from msg_adapters.errors import CameraInfoError, ImageLayoutError, MessageFieldError
 
 FloatArray = npt.NDArray[np.float64]
@@ -53,8 +54,9 @@ class PinholeIntrinsics:
 
 
 def is_rectified_topic(topic: str) -> bool:
-    """True if the topic's last name starts with ``image_rect`` (``image_rect``, ``image_rect_color``, ...)."""
-    return topic.rstrip("/").rsplit("/", 1)[-1].startswith("image_rect")
+    """True if the topic's last name starts with ``image_rect`` (``image_rect``, ``image_rect_color``, ...); a
+    transport topic is judged by its base (``.../image_rect/compressed`` is rectified)."""
+    return base_image_topic(topic).rstrip("/").rsplit("/", 1)[-1].startswith("image_rect")
 
 
 def _readonly(array: FloatArray) -> FloatArray:

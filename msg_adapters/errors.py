@@ -18,6 +18,10 @@ class ImageLayoutError(MsgAdapterError):
     """Image size, ``step``, ``data`` length or array shape/dtype are inconsistent."""
 
 
+class ImageDecodeError(MsgAdapterError):
+    """``CompressedImage.data`` is empty or not a readable image of its codec (or an array cannot be encoded)."""
+
+
 class CameraInfoError(MsgAdapterError):
     """CameraInfo is uncalibrated or malformed: K, D, R, P, distortion model, binning or ROI."""
 

@@ -104,26 +104,27 @@ def encoding_info(encoding: object) -> EncodingInfo:
     return info
 
 
-def _data_as_uint8(data: object) -> UInt8Array:
-    """``Image.data`` as a 1-D uint8 array, sharing memory with buffers and numpy arrays (lists are copied)."""
+def _data_as_uint8(data: object, what: str = "Image.data") -> UInt8Array:
+    """A message's ``data`` (``what`` names it in errors) as a 1-D uint8 array, sharing memory with buffers and
+    numpy arrays (lists are copied)."""
     if isinstance(data, np.ndarray):
         if data.dtype != np.uint8 or data.ndim != 1:
-            raise MessageFieldError(f"Image.data must be a 1-D uint8 array, got {data.dtype} with shape {data.shape}")
+            raise MessageFieldError(f"{what} must be a 1-D uint8 array, got {data.dtype} with shape {data.shape}")
         return np.ascontiguousarray(data)
     if isinstance(data, (bytes, bytearray, memoryview, pyarray.array)):
         view = memoryview(data)
         if view.itemsize != 1 or not view.c_contiguous:
             raise MessageFieldError(
-                f"Image.data must be a contiguous byte buffer, got format {view.format!r} itemsize {view.itemsize}"
+                f"{what} must be a contiguous byte buffer, got format {view.format!r} itemsize {view.itemsize}"
             )
         return np.frombuffer(view.cast("B"), dtype=np.uint8)
     if isinstance(data, (list, tuple)):
         values = np.asarray(data) if data else np.zeros(0, dtype=np.uint8)
         if values.ndim != 1 or values.dtype.kind not in "ui" or (values.size and (values.min() < 0 or values.max() > 255)):
-            raise MessageFieldError("Image.data list must hold integers in [0, 255]")
+            raise MessageFieldError(f"{what} list must hold integers in [0, 255]")
         return values.astype(np.uint8)
     raise MessageFieldError(
-        f"Image.data must be bytes, bytearray, array.array, list or a uint8 ndarray, got {type(data).__name__}"
+        f"{what} must be bytes, bytearray, array.array, list or a uint8 ndarray, got {type(data).__name__}"
     )
 
 

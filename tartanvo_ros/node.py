@@ -16,7 +16,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Deque, Dict, Iterator, List, Optional
+from typing import Any, Deque, Dict, Iterator, List, Optional, Union
 
 import numpy as np
 import rclpy
@@ -33,12 +33,12 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Float32, Header
 from std_srvs.srv import Trigger
 
-from msg_adapters import header_stamp_ns, image_to_mono8_or_bgr8, odometry_msg, pose_stamped_msg, transform_stamped_msg
-from msg_adapters.errors import CameraInfoError, ImageLayoutError, MessageFieldError, TimeRangeError, UnsupportedEncodingError
+from msg_adapters import header_stamp_ns, odometry_msg, pose_stamped_msg, transform_stamped_msg
+from msg_adapters.errors import CameraInfoError, MessageFieldError, TimeRangeError
 
 from .background import run_ahead
 from .checkpoint import default_checkpoint_path, load_checkpoint
@@ -50,6 +50,7 @@ from .node_diagnostics import ERROR, OK, WARN, NodeStats, key_values
 from .node_params import PARAMS, SPECS, ConfigError, NodeConfig, ParamSpec, config_from_values
 from .node_queue import LatestSlot
 from .node_scale import ScaleSource, ScaleUnavailable
+from .node_transport import Decoder, compressed_topic, image_decoder
 from .runtime import keep_freed_memory
 from .pipeline import MatchedPair, MotionEstimate, PipelineConfig, TrajectoryIntegrator, VOSession, recommended_torch_threads
 
@@ -68,6 +69,8 @@ LATCHED_CAMERA_INFO_QOS = QoSProfile(
 """Second camera_info subscription, made when a latched publisher is discovered: gets a CameraInfo sent once."""
 OUTPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 _LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
+ImageMsg = Union[Image, CompressedImage]
+"""An input frame: ``sensor_msgs/Image`` (``raw`` transport) or ``sensor_msgs/CompressedImage`` (``compressed``)."""
 
 
 @dataclass(frozen=True)
@@ -117,7 +120,8 @@ def load_model(config: NodeConfig) -> Any:
 
 
 class TartanVONode(Node):
-    """Subscribes ``image``/``camera_info`` (+ ``scale``/``speed``); publishes /tartanvo/odom, pose, path, /diagnostics."""
+    """Subscribes ``image`` (or ``<image>/compressed``: ``image_transport``)/``camera_info`` (+ ``scale``/``speed``);
+    publishes /tartanvo/odom, pose, path, /diagnostics."""
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
@@ -149,7 +153,7 @@ class TartanVONode(Node):
         self._state_lock = threading.Lock()
         self._generation = 0
         self._camera_epoch = 0  # bumped (state lock held) after each camera model change that restarts pairing
-        self._slot: LatestSlot[Image] = LatestSlot()
+        self._slot: LatestSlot[ImageMsg] = LatestSlot()
         self._path: Deque[PoseStamped] = deque(maxlen=self._config.path_max_length)
         self._create_interfaces(self._config)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -160,7 +164,8 @@ class TartanVONode(Node):
         self._motion_worker.start()
         self.get_logger().info(
             f"ready: model {self._checkpoint_path} (matcher {self._model_info['matcher']}, trained on "
-            f"{self._model_info['trained_on']}) on {self._config.device}; image {self._image_sub.topic_name}, "
+            f"{self._model_info['trained_on']}) on {self._config.device}; image {self._image_sub.topic_name} "
+            f"({self._config.image_transport} transport), "
             f"scale_source {self._config.scale_source}; tf2_ros {'available' if tf2_ros else 'not importable (no TF)'}"
         )
 
@@ -184,7 +189,13 @@ class TartanVONode(Node):
     def _create_interfaces(self, config: NodeConfig) -> None:
         qos_image = input_qos(config.qos_reliability, config.qos_depth)
         qos_in = input_qos("best_effort", config.qos_depth)  # matches every publisher; only the latest value matters
-        self._image_sub = self.create_subscription(Image, "image", self._on_image, qos_image)
+        self._decode: Decoder = image_decoder(config.image_transport)
+        if config.image_transport == "compressed":  # as image_transport: the remappable base name, then /compressed
+            self._image_sub = self.create_subscription(
+                CompressedImage, compressed_topic(self.resolve_topic_name("image")), self._on_image, qos_image
+            )
+        else:
+            self._image_sub = self.create_subscription(Image, "image", self._on_image, qos_image)
         self._info_sub = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, qos_in)
         self._latched_info_sub: Optional[Any] = None
         self._latched_watch = self.create_timer(LATCHED_WATCH_PERIOD_S, self._watch_latched_camera_info)
@@ -236,7 +247,7 @@ class TartanVONode(Node):
         self.get_logger().info("parameters updated: " + ", ".join(f"{p.name}={p.value}" for p in params))
 
     # ---- input callbacks (executor thread, never blocking) ------------------------------------------------
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, msg: ImageMsg) -> None:
         self._stats.received(time.monotonic())
         if self._slot.put(msg):
             self._stats.drop("stale")
@@ -341,7 +352,7 @@ class TartanVONode(Node):
         except FrameRejected as exc:
             self._drop(exc.reason, str(exc))
 
-    def _handle_frame(self, msg: Image) -> Optional[_MotionJob]:
+    def _handle_frame(self, msg: ImageMsg) -> Optional[_MotionJob]:
         """Decode, rectify, admit and match one frame; every failure becomes a counted, throttled drop."""
         try:
             stamp_ns = self._stamp_of(msg)
@@ -354,20 +365,11 @@ class TartanVONode(Node):
             return None
 
     @staticmethod
-    def _stamp_of(msg: Image) -> int:
+    def _stamp_of(msg: ImageMsg) -> int:
         try:
             return header_stamp_ns(msg)
         except (TimeRangeError, MessageFieldError) as exc:
             raise FrameRejected("bad_stamp", f"image stamp unusable: {exc}") from exc
-
-    @staticmethod
-    def _decode(msg: Image) -> Any:
-        try:
-            return image_to_mono8_or_bgr8(msg)
-        except UnsupportedEncodingError as exc:
-            raise FrameRejected("unsupported_encoding", str(exc)) from exc
-        except (ImageLayoutError, MessageFieldError) as exc:
-            raise FrameRejected("bad_image", str(exc)) from exc
 
     def _admit_and_match(self, frame: Any, k: Any, stamp_ns: int, camera_epoch: int) -> Optional[_MotionJob]:
         """Pair the frame with the previous one (in order, under the state lock), then compute the flow outside it.

@@ -69,6 +69,10 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("publish_tf", True, "Broadcast odom_frame -> base_frame on /tf (only if tf2_ros is importable)"),
     ParamSpec("publish_path", False, "Publish /tartanvo/path (nav_msgs/Path)"),
     ParamSpec("path_max_length", 1000, "Poses kept in /tartanvo/path (oldest dropped)", int_range=(1, 100000)),
+    ParamSpec("image_transport", "raw",
+              "Transport of the image input: 'raw' (sensor_msgs/Image on 'image') or 'compressed' "
+              "(sensor_msgs/CompressedImage, JPEG or PNG, on the resolved 'image' topic + '/compressed', as "
+              "image_transport names it)", choices=("raw", "compressed")),
     ParamSpec("qos_reliability", "best_effort",
               "Reliability of the image subscription ('best_effort' matches every publisher; 'reliable' only reliable "
               "ones). camera_info, scale and speed are always best effort (plus a latched camera_info subscription)",
@@ -133,6 +137,7 @@ class NodeConfig:
     publish_tf: bool
     publish_path: bool
     path_max_length: int
+    image_transport: str
     qos_reliability: str
     qos_depth: int
     rectified_input: str
@@ -256,6 +261,7 @@ def config_from_values(values: Mapping[str, ParamValue]) -> NodeConfig:
         publish_tf=bool(merged["publish_tf"]),
         publish_path=bool(merged["publish_path"]),
         path_max_length=int(merged["path_max_length"]),  # type: ignore[arg-type]
+        image_transport=str(merged["image_transport"]),
         qos_reliability=str(merged["qos_reliability"]),
         qos_depth=int(merged["qos_depth"]),  # type: ignore[arg-type]
         rectified_input=str(merged["rectified_input"]),

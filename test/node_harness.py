@@ -72,6 +72,15 @@ def image_msg(bgr: np.ndarray, stamp_ns: int, frame_id: str = "camera_optical_fr
     return numpy_to_image(bgr, encoding, Image, stamp_ns=stamp_ns, frame_id=frame_id)
 
 
+def compressed_image_msg(bgr: np.ndarray, stamp_ns: int, codec: str = "png", frame_id: str = "camera_optical_frame") -> Any:
+    """``sensor_msgs/CompressedImage`` of a BGR (or gray) frame, as compressed_image_transport writes it."""
+    from sensor_msgs.msg import CompressedImage
+
+    from msg_adapters import numpy_to_compressed_image
+
+    return numpy_to_compressed_image(bgr, codec, CompressedImage, stamp_ns=stamp_ns, frame_id=frame_id)
+
+
 def camera_info_msg(stamp_ns: int = 0, fx: float = FX, width: int = W, height: int = H, d: Optional[List[float]] = None) -> Any:
     from sensor_msgs.msg import CameraInfo
 
@@ -110,7 +119,10 @@ def wait_until(predicate: Callable[[], bool], timeout_s: float, what: str) -> No
 
 
 class Graph:
-    """A TartanVONode plus a test I/O node in one rclpy context on its own domain, spun in a thread."""
+    """A TartanVONode plus a test I/O node in one rclpy context on its own domain, spun in a thread.
+
+    With ``image_transport: compressed`` in ``params`` the images go out as CompressedImage on ``/image/compressed``.
+    """
 
     def __init__(self, domain_id: int, params: Dict[str, Any], camera_info_qos: Any = None, before_node: Optional[Callable[["Graph"], None]] = None) -> None:
         import rclpy
@@ -119,14 +131,18 @@ class Graph:
         from rclpy.executors import MultiThreadedExecutor
         from rclpy.parameter import Parameter
         from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import CameraInfo, Image
+        from sensor_msgs.msg import CameraInfo, CompressedImage, Image
         from std_msgs.msg import Float32
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
         self.io = rclpy.create_node("tartanvo_test_io", context=self.ctx)
         reliable = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
-        self.image_pub = self.io.create_publisher(Image, "/image", reliable)
+        self.compressed = params.get("image_transport") == "compressed"
+        if self.compressed:
+            self.image_pub = self.io.create_publisher(CompressedImage, "/image/compressed", reliable)
+        else:
+            self.image_pub = self.io.create_publisher(Image, "/image", reliable)
         self.info_pub = self.io.create_publisher(CameraInfo, "/camera_info", camera_info_qos or reliable)
         self.scale_pub = self.io.create_publisher(Float32, "/scale", reliable)
         self.odom: List[Any] = []
@@ -145,9 +161,13 @@ class Graph:
         self.executor.add_node(self.io)
         self._spin = SpinThread(self.executor)
         self._spin.start()
-        wait_until(lambda: self.image_pub.get_subscription_count() >= 1, 5.0, "the node to subscribe to /image")
-        wait_until(lambda: self.node._odom_pub.get_subscription_count() >= 1, 5.0, "the test to subscribe to /tartanvo/odom")
-        wait_until(lambda: self.info_pub.get_subscription_count() >= 1, 5.0, "the node to subscribe to /camera_info")
+        try:
+            wait_until(lambda: self.image_pub.get_subscription_count() >= 1, 5.0, f"the node to subscribe to {self.image_pub.topic_name}")
+            wait_until(lambda: self.node._odom_pub.get_subscription_count() >= 1, 5.0, "the test to subscribe to /tartanvo/odom")
+            wait_until(lambda: self.info_pub.get_subscription_count() >= 1, 5.0, "the node to subscribe to /camera_info")
+        except AssertionError:
+            self.close()  # the caller never gets the graph: stop its threads before the error propagates
+            raise
 
     def _on_odom(self, msg: Any) -> None:
         with self._lock:
@@ -162,7 +182,8 @@ class Graph:
         snap = self.node._stats.snapshot(time.monotonic())
         return snap.drops[name] if name in snap.drops else int(getattr(snap, name))
 
-    def send(self, bgr: np.ndarray, stamp_ns: int, with_info: bool = True, encoding: str = "bgr8") -> None:
+    def send(self, bgr: np.ndarray, stamp_ns: int, with_info: bool = True, encoding: str = "bgr8", codec: str = "png") -> None:
+        """Publish one frame (``encoding`` for Image, ``codec`` for CompressedImage), after its CameraInfo."""
         if with_info:
             first = self.counter("camera_model_builds") == 0
             if first:
@@ -170,7 +191,10 @@ class Graph:
             self.info_pub.publish(camera_info_msg(stamp_ns))
             if first:  # CameraInfo and Image travel on different topics: let the first one land before the image
                 wait_until(lambda: self.counter("camera_model_builds") >= 1, 5.0, "the first CameraInfo")
-        self.image_pub.publish(image_msg(bgr, stamp_ns, encoding=encoding))
+        if self.compressed:
+            self.image_pub.publish(compressed_image_msg(bgr, stamp_ns, codec))
+        else:
+            self.image_pub.publish(image_msg(bgr, stamp_ns, encoding=encoding))
 
     def settle(self, timeout_s: float = 30.0) -> None:
         """Wait until every received image has been taken by the worker and handled."""

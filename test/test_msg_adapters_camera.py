@@ -160,7 +160,7 @@ def test_rectified_topics_use_p_raw_topics_are_rectified_to_p(flavor: str) -> No
     assert msg_adapters.is_rectified_topic("/cam/image_rect")
     assert msg_adapters.is_rectified_topic("/cam/image_rect_color/")
     assert not msg_adapters.is_rectified_topic("/cam/image_raw")
-    assert not msg_adapters.is_rectified_topic("/cam/image_rect/compressed")
+    assert msg_adapters.is_rectified_topic("/cam/image_rect/compressed")  # judged by its image_transport base
 
 
 # --- undistortion with exact numbers ---------------------------------------------------------------------

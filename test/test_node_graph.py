@@ -9,7 +9,17 @@ from typing import Any, Dict, Iterator
 import numpy as np
 import pytest
 
-from node_harness import DT_NS, T0_NS, Graph, camera_info_msg, forward_frames, image_msg, random_checkpoint, wait_until
+from node_harness import (
+    DT_NS,
+    T0_NS,
+    Graph,
+    camera_info_msg,
+    compressed_image_msg,
+    forward_frames,
+    image_msg,
+    random_checkpoint,
+    wait_until,
+)
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -271,6 +281,56 @@ def test_unsupported_encoding_and_broken_image_are_dropped_and_the_stream_contin
     run_frames(g, frames[3:4], start=3, received_before=4)
     odom = wait_odom(g, 2)
     assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 3 * DT_NS]
+
+
+@pytest.mark.parametrize("codec", ["png", "jpeg"])
+def test_compressed_transport_gives_odometry_and_drops_undecodable_frames(make_graph, frames, codec):
+    """image_transport:=compressed: CompressedImage on <image>/compressed; a corrupt frame (bad_image) and a
+    compressedDepth frame (unsupported_encoding) are dropped and the stream continues."""
+    from sensor_msgs.msg import CompressedImage
+
+    g = make_graph({"image_transport": "compressed"})
+    assert g.node._image_sub.topic_name == "/image/compressed" and g.node._image_sub.msg_type is CompressedImage
+    run_frames(g, frames[:2], codec=codec)
+    corrupt = compressed_image_msg(frames[2], T0_NS + 2 * DT_NS, codec)
+    corrupt.data = bytes(16) + bytes(corrupt.data[16:])  # signature overwritten: no codec reads it
+    g.image_pub.publish(corrupt)
+    wait_until(lambda: g.counter("bad_image") == 1, 5.0, "the corrupt-frame drop")
+    depth = compressed_image_msg(frames[2], T0_NS + 2 * DT_NS + 1, "png")
+    depth.format = "16UC1; compressedDepth png"
+    g.image_pub.publish(depth)
+    wait_until(lambda: g.counter("unsupported_encoding") == 1, 5.0, "the compressedDepth drop")
+    run_frames(g, frames[3:5], start=3, received_before=4, codec=codec)
+    odom = wait_odom(g, 3)
+    assert [stamp_of(m) for m in odom] == [T0_NS + i * DT_NS for i in (1, 3, 4)]
+    for m in odom:
+        assert_finite_odometry(m)
+
+
+@pytest.mark.parametrize(
+    "args, namespace, topic, rectified",
+    [(["-r", "image:=/cam/infra1/image_rect_raw"], None, "/cam/infra1/image_rect_raw/compressed", True),
+     ([], "robot", "/robot/image/compressed", False)],
+)
+def test_compressed_transport_subscribes_the_resolved_image_topic(checkpoint, args, namespace, topic, rectified):
+    """The base name ``image`` is remapped/namespaced first, then ``/compressed`` is appended (image_transport's
+    rule); rectified_input auto judges the compressed topic by its base."""
+    from rclpy.parameter import Parameter
+
+    from tartanvo_ros.node import TartanVONode
+
+    ctx = rclpy.Context()
+    rclpy.init(args=["--ros-args", *args], context=ctx, domain_id=next(_DOMAINS))
+    try:
+        overrides = [Parameter("checkpoint", value=checkpoint), Parameter("num_threads", value=1),
+                     Parameter("image_transport", value="compressed")]
+        node = TartanVONode(context=ctx, parameter_overrides=overrides, **({"namespace": namespace} if namespace else {}))
+        assert node._image_sub.topic_name == topic
+        assert node._camera.already_rectified is rectified
+        assert node._info_sub.topic_name == ("/robot/camera_info" if namespace else "/camera_info")
+        node.destroy_node()
+    finally:
+        ctx.try_shutdown()
 
 
 def test_image_and_camera_info_size_mismatch(make_graph, frames):

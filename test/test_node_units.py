@@ -1,4 +1,5 @@
-"""Unit tests of the node's pure helpers: parameters, covariance, frame slot, diagnostics, scale, camera state."""
+"""Unit tests of the node's pure helpers: parameters, covariance, frame slot, diagnostics, scale, camera state,
+image transports."""
 from __future__ import annotations
 
 import math
@@ -7,7 +8,7 @@ import threading
 import numpy as np
 import pytest
 
-from node_harness import camera_info_msg
+from node_harness import camera_info_msg, compressed_image_msg, forward_frames
 from tartanvo_ros.geometry import R_BASE_OPTICAL, matrix_from_rotvec
 from tartanvo_ros.node_camera import CameraState, FrameRejected
 from tartanvo_ros.node_covariance import (
@@ -22,6 +23,7 @@ from tartanvo_ros.node_diagnostics import DROP_REASONS, OK, WARN, NodeStats, key
 from tartanvo_ros.node_params import PARAMS, SPECS, ConfigError, check_value, config_from_values, transform_from_camera_to_base
 from tartanvo_ros.node_queue import LatestSlot
 from tartanvo_ros.node_scale import ScaleSource, ScaleUnavailable
+from tartanvo_ros.node_transport import compressed_topic, image_decoder
 
 GOOD = dict(texture_fraction=0.5, flow_median_px=10.0, epipolar_residual_px=0.0, translation_norm_raw=0.2)
 
@@ -42,6 +44,8 @@ def test_defaults_are_valid_and_default_extrinsic_is_the_optical_relation():
     [
         ({"matcher": "pwc"}, "matcher"),
         ({"qos_reliability": "fast"}, "qos_reliability"),
+        ({"image_transport": "theora"}, "image_transport"),
+        ({"image_transport": "image_raw/compressed"}, "image_transport"),
         ({"device": "gpu"}, "device"),
         ({"num_threads": -1}, "num_threads"),
         ({"max_gap_s": float("nan")}, "max_gap_s"),
@@ -76,8 +80,15 @@ def test_camera_to_base_rpy_and_quaternion_agree():
     np.testing.assert_allclose(yaw[:3, :3], matrix_from_rotvec([0, 0, 0.3]), atol=1e-12)
 
 
+def test_image_transport_defaults_to_raw_and_accepts_compressed():
+    assert SPECS["image_transport"].default == "raw" and config_from_values({}).image_transport == "raw"
+    assert SPECS["image_transport"].choices == ("raw", "compressed")
+    assert config_from_values({"image_transport": "compressed"}).image_transport == "compressed"
+
+
 def test_read_only_marks_restart_parameters():
     assert SPECS["checkpoint"].read_only and SPECS["device"].read_only and SPECS["scale_source"].read_only
+    assert SPECS["image_transport"].read_only
     assert not SPECS["max_gap_s"].read_only and not SPECS["fixed_speed_mps"].read_only
 
 
@@ -287,3 +298,55 @@ def test_load_model_refuses_a_missing_bundled_model(monkeypatch, tmp_path):
     monkeypatch.setattr(node_module, "default_checkpoint_path", lambda: tmp_path / "tartanvo_ros_default.pt")
     with pytest.raises(node_module.StartupError, match="bundled default model is missing"):
         node_module.load_model(config_from_values({}))
+
+
+# ---- image transports -----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("codec", ["png", "jpeg"])
+def test_compressed_decoder_gives_the_frame(codec):
+    frame = forward_frames(1)[0]
+    out = image_decoder("compressed")(compressed_image_msg(frame, 0, codec))
+    assert out.shape == frame.shape and out.dtype == np.uint8
+    if codec == "png":  # lossless
+        assert np.array_equal(out, frame)
+    else:
+        assert np.abs(out.astype(int) - frame).mean() < 3.0
+    gray = np.ascontiguousarray(frame[:, :, 0])
+    assert np.array_equal(image_decoder("compressed")(compressed_image_msg(gray, 0, "png")), gray)
+
+
+def _compressed_with(**fields: object) -> object:
+    msg = compressed_image_msg(np.zeros((24, 32, 3), np.uint8), 0, "png")
+    for name, value in fields.items():
+        setattr(msg, name, value)
+    return msg
+
+
+@pytest.mark.parametrize(
+    "msg, reason",
+    [
+        (_compressed_with(data=bytes(64)), "bad_image"),  # no codec's signature: not decodable
+        (_compressed_with(data=b""), "bad_image"),
+        (_compressed_with(format="16UC1; compressedDepth png"), "unsupported_encoding"),
+        (_compressed_with(format="jpeg; png; bgr8"), "unsupported_encoding"),
+    ],
+    ids=["corrupt", "empty", "compressedDepth", "unreadable_format"],
+)
+def test_undecodable_compressed_frames_map_to_drop_reasons(msg, reason):
+    with pytest.raises(FrameRejected) as exc:
+        image_decoder("compressed")(msg)
+    assert exc.value.reason == reason
+
+
+def test_each_transport_decodes_only_its_message_type():
+    with pytest.raises(FrameRejected) as exc:
+        image_decoder("raw")(_compressed_with())  # a CompressedImage has no encoding/step
+    assert exc.value.reason == "bad_image"
+    with pytest.raises(ValueError, match="image transport"):
+        image_decoder("theora")
+
+
+def test_compressed_topic_appends_the_transport_name():
+    assert compressed_topic("/cam/image_raw") == "/cam/image_raw/compressed"
+    assert compressed_topic("/image") == "/image/compressed"
+    assert CameraState("auto", compressed_topic("/cam/infra1/image_rect_raw"), None).already_rectified
+    assert not CameraState("auto", compressed_topic("/cam0/image_raw"), None).already_rectified

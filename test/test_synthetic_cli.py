@@ -32,6 +32,22 @@ def test_bag_and_training_subcommands(tmp_path: Path) -> None:
     assert len(pairs) == 2 and pairs[0]["flow"].shape == (64, 96, 2)
 
 
+def test_bag_subcommands_write_compressed_images(tmp_path: Path, capsys) -> None:
+    assert main(["rosbag2", "--out", str(tmp_path / "rs"), "--profile", "realsense", "--compressed", "jpeg",
+                 "--frames", "2", "--scale", "0.25"]) == 0
+    assert main(["rosbag1", "--out", str(tmp_path / "e.bag"), "--compressed", "png", "--frames", "2", "--scale", "0.25"]) == 0
+    out = capsys.readouterr().out
+    assert "(realsense, mcap, jpeg-compressed images)" in out and "e.bag (png-compressed images)" in out
+    for bag, topic, fmt in ((tmp_path / "rs", "/camera/camera/infra1/image_rect_raw", "mono8; jpeg compressed "),
+                            (tmp_path / "e.bag", "/cam0/image_raw", "mono8; png compressed ")):
+        with AnyReader([bag]) as reader:
+            types = {c.topic: c.msgtype for c in reader.connections}
+            assert types[f"{topic}/compressed"] == "sensor_msgs/msg/CompressedImage" and topic not in types
+            conn = next(c for c in reader.connections if c.topic == f"{topic}/compressed")
+            formats = {reader.deserialize(raw, c.msgtype).format for c, _, raw in reader.messages(connections=[conn])}
+            assert conn.msgcount == 2 and formats == {fmt}
+
+
 def test_benchmark_and_flow_picture() -> None:
     results = benchmark(frames=2, camera=pinhole(64, 48))
     assert [r.scene for r in results] == ["room", "corridor", "outdoor"]

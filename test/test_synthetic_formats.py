@@ -11,7 +11,7 @@ import yaml
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
-from msg_adapters import CameraModel, image_to_mono8
+from msg_adapters import CameraModel, compressed_image_to_numpy, image_to_mono8
 from tartanvo_ros.geometry import matrix_from_quat_xyzw, rotation_angle, se3_inverse
 from tartanvo_ros.synthetic.bags import (
     T_INFRA1_T265,
@@ -188,6 +188,46 @@ def test_rosbag1_euroc(tmp_path: Path) -> None:
             if conn.topic == "/cam0/camera_info":
                 assert np.allclose(msg.D[:4], SMALL_EUROC.distortion)
     assert all(s == list(range(len(s))) for s in seqs.values())
+
+
+@pytest.mark.parametrize(("writer", "codec"), [("rosbag2", "png"), ("rosbag2", "jpeg"), ("rosbag1", "png")])
+def test_compressed_images_on_the_compressed_topic(tmp_path: Path, euroc_dir: Path, writer: str, codec: str) -> None:
+    """``compressed=``: CompressedImage of the rendered pixels on ``/cam0/image_raw/compressed``, no raw Image."""
+    if writer == "rosbag2":
+        bag = write_rosbag2(tmp_path / "bag", _euroc_spec(), "euroc", "mcap", compressed=codec)
+    else:
+        bag = write_rosbag1(tmp_path / "euroc.bag", _euroc_spec(), compressed=codec)
+    images = []
+    with AnyReader([bag]) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        assert {t: c.msgtype for t, c in conns.items()} == {
+            "/cam0/image_raw/compressed": "sensor_msgs/msg/CompressedImage",
+            "/cam0/camera_info": "sensor_msgs/msg/CameraInfo",
+            "/vicon/firefly_sbx/firefly_sbx": "geometry_msgs/msg/TransformStamped",
+        }
+        image_conn = conns["/cam0/image_raw/compressed"]
+        assert image_conn.msgcount == N
+        for conn, log_ns, raw in reader.messages(connections=[image_conn]):
+            msg = reader.deserialize(raw, conn.msgtype)
+            assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == log_ns
+            assert msg.header.frame_id == "cam0" and msg.format == f"mono8; {codec} compressed "
+            images.append((log_ns, compressed_image_to_numpy(msg)))
+    for stamp, img in images:
+        png = cv2.imread(str(euroc_dir / "cam0" / "data" / f"{stamp}.png"), cv2.IMREAD_UNCHANGED)
+        assert img.dtype == np.uint8 and img.shape == png.shape
+        diff = np.abs(img.astype(np.int16) - png.astype(np.int16))
+        if codec == "png":
+            assert not diff.any()  # lossless: the pixels of the EuRoC folder of the same spec
+        else:
+            assert 0 < diff.mean() < 2.5 and diff.max() <= 16
+
+
+def test_unknown_image_compression_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"unknown image compression 'webp'; expected None \(raw Image\) or one of"):
+        write_rosbag2(tmp_path / "bag", _euroc_spec(), compressed="webp")
+    with pytest.raises(ValueError, match="unknown image compression 'jpg'"):
+        write_rosbag1(tmp_path / "e.bag", _euroc_spec(), compressed="jpg")
+    assert not any(tmp_path.iterdir())
 
 
 FISHEYE = CameraSpec(376, 240, 160.0, 160.0, 187.5, 119.5, "equidistant", (-0.02, 0.01, -0.005, 0.001))

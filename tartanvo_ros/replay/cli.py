@@ -125,7 +125,8 @@ def replay_parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="results folder (replaced atomically)")
     p.add_argument("--list", action="store_true", help="print the topics and types of each input and exit")
     _gt_args(p, required=False)
-    p.add_argument("--image-topic", help="image topic (default: auto-detected)")
+    p.add_argument("--image-topic",
+                   help="image topic, sensor_msgs/Image or CompressedImage (.../compressed) (default: auto-detected)")
     p.add_argument("--camera-info-topic", help="camera_info topic (default: next to the image topic)")
     p.add_argument("--camera-yaml", type=Path,
                    help="calibration for bags without camera_info: a EuRoC/Kalibr-style sensor.yaml (e.g. mav0/cam0/sensor.yaml)")

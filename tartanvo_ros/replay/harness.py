@@ -24,7 +24,6 @@ from tartanvo_ros.replay.recording import (
     CAMERA_INFO_TYPE,
     GROUND_TRUTH_TOPICS,
     IMAGE_TOPICS,
-    IMAGE_TYPE,
     BagRecording,
     EuRoCRecording,
     RawFrame,
@@ -33,6 +32,7 @@ from tartanvo_ros.replay.recording import (
     format_topics,
     is_bag,
     open_recording,
+    pick_image_topic,
     pick_topic,
     read_euroc_yaml,
 )
@@ -103,9 +103,13 @@ def list_topics(path: Path) -> str:
 
 def _bag_frames(bag: BagRecording, choice: TopicChoice) -> tuple[Iterator[RawFrame], int, dict[str, Any]]:
     topics = bag.topics()
-    image = pick_topic(topics, choice.image, IMAGE_TOPICS, (IMAGE_TYPE,), "image")
+    image = pick_image_topic(topics, choice.image)
     if image is None:
-        raise TopicError(f"{bag.path}: no image topic found (tried {list(IMAGE_TOPICS)}); topics: {format_topics(topics)}")
+        raise TopicError(
+            f"{bag.path}: no image topic found (tried {list(IMAGE_TOPICS)} as sensor_msgs/msg/Image, the same with "
+            f"/compressed as sensor_msgs/msg/CompressedImage, and a single topic of either type); "
+            f"topics: {format_topics(topics)}"
+        )
     is_rect = is_rectified_topic(image.name) if choice.rectified is None else choice.rectified
     details: dict[str, Any] = {"image topic": image.name}
     camera: Optional[CameraModel] = None
@@ -191,7 +195,7 @@ def image_span_ns(path: Path, image_topic: Optional[str] = None) -> Optional[tup
         if isinstance(recording, EuRoCRecording):
             stamps = [s for s, _ in recording.images]
             return (stamps[0], stamps[-1]) if stamps else None
-        found = pick_topic(recording.topics(), image_topic, IMAGE_TOPICS, (IMAGE_TYPE,), "image")
+        found = pick_image_topic(recording.topics(), image_topic)
         return None if found is None else recording.header_stamp_span(found.name)
 
 

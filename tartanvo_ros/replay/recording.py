@@ -1,13 +1,19 @@
 """Recordings the harness reads: ROS 2 bags (sqlite3, mcap), ROS 1 ``.bag`` files and EuRoC ASL folders.
 
 A :class:`Recording` yields raw camera frames (``stamp_ns`` from the image header, BGR pixels as recorded)
-with the :class:`msg_adapters.CameraModel` that describes them, and lists its topics. Messages that cannot
-be decoded are skipped and counted in :class:`SkipCounter`, so a partly corrupt bag is still evaluated.
+with the :class:`msg_adapters.CameraModel` that describes them, and lists its topics. Bag images are
+``sensor_msgs/Image`` or ``sensor_msgs/CompressedImage`` (image_transport's ``compressed`` transport, JPEG or
+PNG, on ``<image topic>/compressed``). Messages that cannot be decoded are skipped and counted in
+:class:`SkipCounter`, so a partly corrupt bag is still evaluated.
 
 Topic auto-detection (first match; ``--image-topic`` etc. override it):
 
-- image: :data:`IMAGE_TOPICS` (EuRoC, realsense-ros infra1 and colour), else the only ``sensor_msgs/Image`` topic;
-- camera info: ``camera_info`` next to the image topic (``/cam0/camera_info``, ``.../infra1/camera_info``);
+- image (:func:`pick_image_topic`): :data:`IMAGE_TOPICS` (EuRoC, realsense-ros infra1 and colour) as
+  ``sensor_msgs/Image``, then the same names with ``/compressed`` as ``sensor_msgs/CompressedImage``, else the
+  only ``sensor_msgs/Image`` topic, else the only ``sensor_msgs/CompressedImage`` topic (raw images are
+  preferred where a camera is recorded both ways);
+- camera info: ``camera_info`` next to the image topic (``/cam0/camera_info``, ``.../infra1/camera_info``; for
+  ``/cam0/image_raw/compressed`` also ``/cam0/camera_info``);
 - ground truth: :data:`GROUND_TRUTH_TOPICS` (Vicon, Leica, T265 odometry).
 """
 from __future__ import annotations
@@ -27,7 +33,16 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
-from msg_adapters import DISTORTION_COEFFICIENTS, CameraModel, header_stamp_ns, image_to_mono8_or_bgr8, is_rectified_topic
+from msg_adapters import (
+    DISTORTION_COEFFICIENTS,
+    CameraModel,
+    base_image_topic,
+    compressed_image_to_mono8_or_bgr8,
+    header_stamp_ns,
+    image_to_mono8_or_bgr8,
+    is_rectified_topic,
+)
+from msg_adapters.compressed import TRANSPORT_SUFFIX
 from msg_adapters.errors import MsgAdapterError
 from tartanvo_ros.evaluation.io import INT64_MAX, INT64_MIN
 from tartanvo_ros.replay.errors import NotEuRoCError, RecordingError, TopicError
@@ -35,6 +50,9 @@ from tartanvo_ros.replay.errors import NotEuRoCError, RecordingError, TopicError
 FloatArray = npt.NDArray[np.float64]
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
+IMAGE_TYPES: tuple[str, ...] = (IMAGE_TYPE, COMPRESSED_IMAGE_TYPE)
+"""Message types of an image topic, raw first (the order auto-detection prefers them in)."""
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 
 IMAGE_TOPICS: tuple[str, ...] = (
@@ -131,9 +149,28 @@ def pick_topic(
     return typed[0] if len(typed) == 1 else None
 
 
+def pick_image_topic(topics: Sequence[TopicInfo], override: Optional[str]) -> Optional[TopicInfo]:
+    """The image topic: ``override`` (must exist as Image or CompressedImage), else the first of :data:`IMAGE_TOPICS`
+    as Image, then of ``<IMAGE_TOPICS>/compressed`` as CompressedImage, else the only Image topic, else the only
+    CompressedImage topic; None if there is none."""
+    if override is not None:
+        return pick_topic(topics, override, (), IMAGE_TYPES, "image")
+    by_name = {t.name: t for t in topics}
+    compressed = tuple(f"{name}/{TRANSPORT_SUFFIX}" for name in IMAGE_TOPICS)
+    for names, msgtype in ((IMAGE_TOPICS, IMAGE_TYPE), (compressed, COMPRESSED_IMAGE_TYPE)):
+        for name in names:
+            if name in by_name and by_name[name].msgtype == msgtype:
+                return by_name[name]
+    for msgtype in IMAGE_TYPES:
+        typed = [t for t in topics if t.msgtype == msgtype]
+        if len(typed) == 1:
+            return typed[0]
+    return None
+
+
 def camera_info_topic_for(image_topic: str) -> str:
-    """``/ns/image_raw`` -> ``/ns/camera_info`` (the image_transport convention)."""
-    return image_topic.rstrip("/").rsplit("/", 1)[0] + "/camera_info"
+    """``/ns/image_raw`` and ``/ns/image_raw/compressed`` -> ``/ns/camera_info`` (the image_transport convention)."""
+    return base_image_topic(image_topic).rstrip("/").rsplit("/", 1)[0] + "/camera_info"
 
 
 def is_bag(path: Path) -> bool:
@@ -231,7 +268,8 @@ class BagRecording:
     def frames(
         self, image_topic: str, info_topic: Optional[str], rectified: bool, camera: Optional[CameraModel] = None
     ) -> Iterator[RawFrame]:
-        """Decoded frames of ``image_topic`` with ``camera``, or else the latest CameraInfo of ``info_topic``.
+        """Decoded frames of ``image_topic`` (Image or CompressedImage) with ``camera``, or else the latest
+        CameraInfo of ``info_topic``.
 
         Frames before the first CameraInfo use the first one (drivers may log an image just before its
         CameraInfo). ``rectified``: the pixels are already rectified (``image_rect*`` topics).
@@ -241,6 +279,7 @@ class BagRecording:
                 raise TopicError(f"{self.path}: neither a camera_info topic nor a calibration for {image_topic}")
             camera = self._first_camera(info_topic)
         topics = [image_topic] if info_topic is None else [image_topic, info_topic]
+        compressed = self._msgtype(image_topic) == COMPRESSED_IMAGE_TYPE
         for topic, bag_ns, msg in self.messages(topics):
             if topic == info_topic:
                 try:
@@ -248,11 +287,15 @@ class BagRecording:
                 except MsgAdapterError:
                     self.skipped.add("unusable camera_info")
                 continue
-            frame = _decode_frame(msg, bag_ns, camera, rectified)
+            frame = _decode_frame(msg, bag_ns, camera, rectified, compressed)
             if frame is None:
                 self.skipped.add("undecodable image")
                 continue
             yield frame
+
+    def _msgtype(self, topic: str) -> Optional[str]:
+        """The message type of ``topic``'s first connection; None if the bag has no such topic."""
+        return next((c.msgtype for c in self._reader.connections if c.topic == topic), None)
 
     def _first_camera(self, info_topic: str) -> CameraModel:
         """The camera model of the first usable CameraInfo on ``info_topic`` (a separate, short read)."""
@@ -290,10 +333,11 @@ def message_stamp_ns(msg: Any, bag_ns: int) -> int:
     return stamp_ns if stamp_ns > 0 else bag_ns
 
 
-def _decode_frame(msg: Any, bag_ns: int, camera: CameraModel, rectified: bool) -> Optional[RawFrame]:
-    """A RawFrame of an Image message, or None if its pixels, size or stamp are unusable."""
+def _decode_frame(msg: Any, bag_ns: int, camera: CameraModel, rectified: bool, compressed: bool) -> Optional[RawFrame]:
+    """A RawFrame of an Image (``compressed`` False) or CompressedImage message, or None if its pixels (encoding,
+    format, compressed bytes), size or stamp are unusable."""
     try:
-        image = image_to_mono8_or_bgr8(msg)
+        image = compressed_image_to_mono8_or_bgr8(msg) if compressed else image_to_mono8_or_bgr8(msg)
         stamp_ns = message_stamp_ns(msg, bag_ns)
     except MsgAdapterError:
         return None

@@ -15,6 +15,10 @@ Profiles:
   200 Hz, frame ``odom_frame``, child ``camera_pose_frame``) from a second device rigidly mounted at
   ``T_INFRA1_T265`` with drift and noise (see :func:`t265_reference`).
 
+With ``compressed`` (``png`` or ``jpeg``) the camera images are written as ``sensor_msgs/CompressedImage`` on
+``<image topic>/compressed`` (image_transport's ``compressed`` transport, format ``"mono8; <codec> compressed "``,
+JPEG quality :data:`JPEG_QUALITY`) instead of raw ``sensor_msgs/Image``; CameraInfo stays on the info topic.
+
 Every header stamp equals the message's log time (ns).
 """
 from __future__ import annotations
@@ -23,7 +27,7 @@ import functools
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 import numpy.typing as npt
@@ -32,7 +36,8 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_typestore
 
-from msg_adapters import make_header, numpy_to_image, odometry_msg, transform_stamped_msg
+from msg_adapters import CODECS, make_header, numpy_to_compressed_image, numpy_to_image, odometry_msg, transform_stamped_msg
+from msg_adapters.compressed import TRANSPORT_SUFFIX
 
 from ..geometry import R_BASE_OPTICAL, make_transform, matrix_from_rotvec, rotvec_from_matrix, se3_inverse
 from .camera import CameraSpec, euroc_cam0, realsense_infra1
@@ -59,6 +64,12 @@ T265_NOISE_ROT = np.radians(0.05)
 
 PROFILES = ("euroc", "realsense")
 GROUND_TRUTH = ("vicon", "leica")
+COMPRESSION = CODECS
+"""Codecs of ``compressed`` images: ``jpeg``, ``png``."""
+JPEG_QUALITY = 95
+"""OpenCV JPEG quality (0-100) of ``compressed="jpeg"`` images (compressed_image_transport's default is 80)."""
+IMAGE_TYPE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
 
 
 @dataclass(frozen=True)
@@ -122,8 +133,12 @@ class _Msgs:
         return bytes(self.ts.serialize_cdr(msg, msgtype))
 
     def image(self, topic: str, image: npt.NDArray[np.uint8], stamp_ns: int, frame_id: str) -> Any:
-        return numpy_to_image(image, "mono8", self.types["sensor_msgs/msg/Image"],
-                              header=self.header(topic, stamp_ns, frame_id))
+        return numpy_to_image(image, "mono8", self.types[IMAGE_TYPE], header=self.header(topic, stamp_ns, frame_id))
+
+    def compressed_image(self, topic: str, image: npt.NDArray[np.uint8], stamp_ns: int, frame_id: str, codec: str) -> Any:
+        """CompressedImage of the mono8 ``image`` as compressed_image_transport writes it (``codec``: png, jpeg)."""
+        return numpy_to_compressed_image(image, codec, self.types[COMPRESSED_IMAGE_TYPE], jpeg_quality=JPEG_QUALITY,
+                                         header=self.header(topic, stamp_ns, frame_id))
 
     def camera_info(self, topic: str, camera: CameraSpec, stamp_ns: int, frame_id: str) -> Any:
         """CameraInfo of ``camera``: D as the images are distorted, R = I, P = [K | 0]."""
@@ -194,8 +209,10 @@ def t265_reference(seq: Sequence, stamps_ns: list[int], seed: int) -> tuple[Floa
     return noisy, linear, angular
 
 
-def _messages(seq: Sequence, msgs: _Msgs, profile: str, ground_truth: str) -> Iterator[tuple[str, str, int, Any]]:
-    """(topic, msgtype, stamp_ns, message) in log-time order; images are rendered lazily."""
+def _messages(seq: Sequence, msgs: _Msgs, profile: str, ground_truth: str,
+              compressed: Optional[str]) -> Iterator[tuple[str, str, int, Any]]:
+    """(topic, msgtype, stamp_ns, message) in log-time order; images are rendered lazily, raw Image or (with
+    ``compressed``, a codec) CompressedImage on ``<image topic>/compressed``."""
     spec = seq.spec
     topics = EUROC_TOPICS if profile == "euroc" else REALSENSE_TOPICS
     side: list[tuple[int, str, str, Any]] = []  # reference messages, built up front (small)
@@ -217,30 +234,42 @@ def _messages(seq: Sequence, msgs: _Msgs, profile: str, ground_truth: str) -> It
         for s, T, v, w in zip(stamps, poses, lin, ang):
             side.append((s, T265_TOPIC, "nav_msgs/msg/Odometry",
                          msgs.odometry(T265_TOPIC, T, s, "odom_frame", "camera_pose_frame", v, w, pose_cov, twist_cov)))
+    image_topic = topics.image if compressed is None else f"{topics.image}/{TRANSPORT_SUFFIX}"
     i = 0
     for frame in seq.frames():
         while i < len(side) and side[i][0] <= frame.stamp_ns:
             s, topic, mt, m = side[i]
             yield topic, mt, s, m
             i += 1
-        yield topics.image, "sensor_msgs/msg/Image", frame.stamp_ns, msgs.image(topics.image, frame.image, frame.stamp_ns, topics.frame_id)
+        if compressed is None:
+            yield image_topic, IMAGE_TYPE, frame.stamp_ns, msgs.image(image_topic, frame.image, frame.stamp_ns,
+                                                                       topics.frame_id)
+        else:
+            yield image_topic, COMPRESSED_IMAGE_TYPE, frame.stamp_ns, msgs.compressed_image(
+                image_topic, frame.image, frame.stamp_ns, topics.frame_id, compressed)
         yield topics.info, "sensor_msgs/msg/CameraInfo", frame.stamp_ns, msgs.camera_info(
             topics.info, spec.camera, frame.stamp_ns, topics.frame_id)
     for s, topic, mt, m in side[i:]:
         yield topic, mt, s, m
 
 
-def _check(profile: str, ground_truth: str) -> None:
+def _check(profile: str, ground_truth: str, compressed: Optional[str]) -> None:
     if profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; expected one of {PROFILES}")
     if ground_truth not in GROUND_TRUTH:
         raise ValueError(f"unknown ground truth {ground_truth!r}; expected one of {GROUND_TRUTH}")
+    if compressed is not None and compressed not in COMPRESSION:
+        raise ValueError(f"unknown image compression {compressed!r}; expected None (raw Image) or one of {COMPRESSION}")
 
 
 def write_rosbag2(path: str | Path, spec: SequenceSpec, profile: str = "euroc", storage: str = "sqlite3",
-                  ground_truth: str = "vicon") -> Path:
-    """Render ``spec`` into a new ROS 2 bag directory ``path`` (``storage``: ``sqlite3`` or ``mcap``)."""
-    _check(profile, ground_truth)
+                  ground_truth: str = "vicon", compressed: Optional[str] = None) -> Path:
+    """Render ``spec`` into a new ROS 2 bag directory ``path`` (``storage``: ``sqlite3`` or ``mcap``).
+
+    ``compressed``: None for raw ``sensor_msgs/Image``, or ``png``/``jpeg`` for ``sensor_msgs/CompressedImage`` on
+    ``<image topic>/compressed``.
+    """
+    _check(profile, ground_truth, compressed)
     plugins = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
     if storage not in plugins:
         raise ValueError(f"unknown storage {storage!r}; expected 'sqlite3' or 'mcap'")
@@ -248,21 +277,25 @@ def write_rosbag2(path: str | Path, spec: SequenceSpec, profile: str = "euroc", 
     seq = Sequence(spec)
     connections: dict[str, Any] = {}
     with Ros2Writer(Path(path), version=9, storage_plugin=plugins[storage]) as writer:
-        for topic, msgtype, stamp, msg in _messages(seq, msgs, profile, ground_truth):
+        for topic, msgtype, stamp, msg in _messages(seq, msgs, profile, ground_truth, compressed):
             if topic not in connections:
                 connections[topic] = writer.add_connection(topic, msgtype, typestore=msgs.ts)
             writer.write(connections[topic], stamp, msgs.serialize(msg, msgtype))
     return Path(path)
 
 
-def write_rosbag1(path: str | Path, spec: SequenceSpec, ground_truth: str = "vicon") -> Path:
-    """Render ``spec`` into a ROS 1 ``.bag`` file with the EuRoC topics (ROS 1 Noetic types)."""
-    _check("euroc", ground_truth)
+def write_rosbag1(path: str | Path, spec: SequenceSpec, ground_truth: str = "vicon",
+                  compressed: Optional[str] = None) -> Path:
+    """Render ``spec`` into a ROS 1 ``.bag`` file with the EuRoC topics (ROS 1 Noetic types).
+
+    ``compressed``: as :func:`write_rosbag2` (``/cam0/image_raw/compressed`` instead of ``/cam0/image_raw``).
+    """
+    _check("euroc", ground_truth, compressed)
     msgs = _Msgs(ros1=True)
     seq = Sequence(spec)
     connections: dict[str, Any] = {}
     with Ros1Writer(Path(path)) as writer:
-        for topic, msgtype, stamp, msg in _messages(seq, msgs, "euroc", ground_truth):
+        for topic, msgtype, stamp, msg in _messages(seq, msgs, "euroc", ground_truth, compressed):
             if topic not in connections:
                 connections[topic] = writer.add_connection(topic, msgtype, typestore=msgs.ts)
             writer.write(connections[topic], stamp, msgs.serialize(msg, msgtype))

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from .bags import GROUND_TRUTH, PROFILES, euroc_spec, realsense_spec, write_rosbag1, write_rosbag2
+from .bags import COMPRESSION, GROUND_TRUTH, PROFILES, euroc_spec, realsense_spec, write_rosbag1, write_rosbag2
 from .camera import CameraSpec, pinhole
 from .euroc import write_euroc
 from .preview import benchmark, write_montages
@@ -25,6 +25,17 @@ def _add_sequence_args(p: argparse.ArgumentParser, frames: int) -> None:
     p.add_argument("--level", choices=tuple(MAV_LEVELS), default="medium", help="MAV difficulty (default %(default)s)")
     p.add_argument("--scale", type=float, default=1.0, help="image scale factor (default %(default)s: full size)")
     p.add_argument("--blur", type=int, default=1, help="motion-blur samples per frame (default %(default)s: none)")
+
+
+def _add_compressed_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--compressed", choices=COMPRESSION,
+                   help="write the images as sensor_msgs/CompressedImage of this codec on <image topic>/compressed "
+                        "(default: raw sensor_msgs/Image)")
+
+
+def _image_kind(compressed: str | None) -> str:
+    """``"raw images"`` or ``"png-compressed images"`` for the summary line."""
+    return "raw images" if compressed is None else f"{compressed}-compressed images"
 
 
 def _spec(args: argparse.Namespace, profile: str) -> SequenceSpec:
@@ -55,14 +66,14 @@ def _cmd_euroc(args: argparse.Namespace) -> int:
 
 
 def _cmd_rosbag2(args: argparse.Namespace) -> int:
-    path = write_rosbag2(args.out, _spec(args, args.profile), args.profile, args.storage, args.gt)
-    print(f"wrote ROS 2 bag {path} ({args.profile}, {args.storage})")
+    path = write_rosbag2(args.out, _spec(args, args.profile), args.profile, args.storage, args.gt, args.compressed)
+    print(f"wrote ROS 2 bag {path} ({args.profile}, {args.storage}, {_image_kind(args.compressed)})")
     return 0
 
 
 def _cmd_rosbag1(args: argparse.Namespace) -> int:
-    path = write_rosbag1(args.out, _spec(args, "euroc"), args.gt)
-    print(f"wrote ROS 1 bag {path}")
+    path = write_rosbag1(args.out, _spec(args, "euroc"), args.gt, args.compressed)
+    print(f"wrote ROS 1 bag {path} ({_image_kind(args.compressed)})")
     return 0
 
 
@@ -106,11 +117,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", choices=PROFILES, default="euroc")
     p.add_argument("--storage", choices=("sqlite3", "mcap"), default="mcap")
     p.add_argument("--gt", choices=GROUND_TRUTH, default="vicon", help="EuRoC ground-truth topic")
+    _add_compressed_arg(p)
     _add_sequence_args(p, 400)
     p.set_defaults(func=_cmd_rosbag2)
     p = sub.add_parser("rosbag1", help="ROS 1 .bag with EuRoC topics")
     p.add_argument("--out", type=Path, required=True, help=".bag file (must not exist)")
     p.add_argument("--gt", choices=GROUND_TRUTH, default="vicon")
+    _add_compressed_arg(p)
     _add_sequence_args(p, 400)
     p.set_defaults(func=_cmd_rosbag1)
     p = sub.add_parser("training", help=".npz shards of frame pairs with exact flow and motion")

@@ -1,0 +1,168 @@
+"""``sensor_msgs/CompressedImage`` (image_transport's ``compressed`` transport: JPEG or PNG) <-> numpy.
+
+``CompressedImage.format`` is read as compressed_image_transport writes it, ``"<raw encoding>; <codec> compressed
+[<stored encoding>]"`` (``"rgb8; jpeg compressed bgr8"``, ``"mono8; png compressed "``), or as a bare codec name
+(``"jpeg"``, ``"png"``: other publishers, Foxglove). Pixels are decoded with OpenCV (``cv2.imdecode``), which
+stores colour in BGR order; a ``stored`` encoding of ``rgb8``/``rgba8`` (publishers that compressed RGB bytes)
+is reordered. ``compressedDepth`` (depth images) is not a camera image and is rejected.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from msg_adapters._fields import MsgFactory, Namespace, get_field, wants_bytes
+from msg_adapters.errors import ImageDecodeError, ImageLayoutError, MessageFieldError, UnsupportedEncodingError
+from msg_adapters.image import _BAYER_TO_BGR, _check_bayer_size, _cvt, _data_as_uint8, _header_for
+
+UInt8Array = npt.NDArray[np.uint8]
+
+CODECS: tuple[str, ...] = ("jpeg", "png")
+"""Codecs :func:`numpy_to_compressed_image` writes; decoding accepts whatever ``cv2.imdecode`` reads (also webp, ...)."""
+_CODEC_ALIASES = {"jpg": "jpeg"}
+TRANSPORT_SUFFIX = "compressed"
+"""The name image_transport's compressed transport appends to the base image topic (``/cam/image_raw/compressed``)."""
+
+
+def base_image_topic(topic: str) -> str:
+    """The image_transport base topic: ``/cam/image_raw/compressed`` -> ``/cam/image_raw``; others unchanged."""
+    stripped = topic.rstrip("/")
+    head, _, last = stripped.rpartition("/")
+    return head if last == TRANSPORT_SUFFIX and head else topic
+
+
+@dataclass(frozen=True)
+class CompressedFormat:
+    """A parsed ``CompressedImage.format``: the raw image's encoding (``""`` if not given), the codec (lower case)
+    and the encoding of the compressed pixels (``""`` if not given)."""
+
+    source_encoding: str
+    codec: str
+    stored_encoding: str
+
+
+def parse_compressed_format(fmt: object) -> CompressedFormat:
+    """``"rgb8; jpeg compressed bgr8"`` -> ``CompressedFormat("rgb8", "jpeg", "bgr8")``; ``"png"`` ->
+    ``("", "png", "")``. Raises :class:`UnsupportedEncodingError` for ``compressedDepth`` and unreadable strings."""
+    if not isinstance(fmt, str):
+        raise MessageFieldError(f"CompressedImage.format must be a string, got {type(fmt).__name__}")
+    parts = [p.strip() for p in fmt.split(";")]
+    if len(parts) == 1:
+        source, rest = "", parts[0]
+    elif len(parts) == 2:
+        source, rest = parts
+    else:
+        raise UnsupportedEncodingError(f"unreadable CompressedImage.format {fmt!r} (more than one ';')")
+    tokens = rest.split()
+    if any(t.lower() == "compresseddepth" for t in tokens):
+        raise UnsupportedEncodingError(
+            f"CompressedImage.format {fmt!r} is a compressedDepth (depth image) stream, not a camera image"
+        )
+    if len(tokens) == 1 and not source:
+        codec, stored = tokens[0], ""
+    elif len(tokens) in (2, 3) and tokens[1] == "compressed":
+        codec, stored = tokens[0], tokens[2] if len(tokens) == 3 else ""
+    else:
+        raise UnsupportedEncodingError(
+            f"unreadable CompressedImage.format {fmt!r}; expected e.g. 'jpeg', 'png' or 'rgb8; jpeg compressed bgr8'"
+        )
+    codec = codec.lower()
+    return CompressedFormat(source, _CODEC_ALIASES.get(codec, codec), stored)
+
+
+def compressed_image_to_numpy(msg: object) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
+    """The decoded pixels as stored: ``(H, W)`` or ``(H, W, 3|4)`` (BGR/BGRA order), uint8 or uint16.
+
+    Raises :class:`ImageDecodeError` when ``data`` is empty or not a readable image of its codec.
+    """
+    fmt = parse_compressed_format(get_field(msg, "format"))
+    data = _data_as_uint8(get_field(msg, "data"), "CompressedImage.data")
+    if data.size == 0:
+        raise ImageDecodeError("CompressedImage.data is empty")
+    try:
+        pixels = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:  # e.g. a header claiming more pixels than OpenCV accepts
+        raise ImageDecodeError(f"CompressedImage.data ({data.size} bytes) cannot be decoded: {exc}") from None
+    if pixels is None or pixels.size == 0:
+        raise ImageDecodeError(
+            f"CompressedImage.data ({data.size} bytes, format {get_field(msg, 'format')!r}) is not a readable "
+            f"{fmt.codec or 'compressed'} image"
+        )
+    if pixels.dtype not in (np.uint8, np.uint16) or pixels.ndim not in (2, 3) or (
+        pixels.ndim == 3 and pixels.shape[2] not in (1, 3, 4)
+    ):
+        raise ImageDecodeError(f"CompressedImage decodes to unsupported pixels: {pixels.dtype} {pixels.shape}")
+    if pixels.ndim == 3 and pixels.shape[2] == 1:
+        pixels = pixels[:, :, 0]
+    return pixels  # type: ignore[return-value]
+
+
+def compressed_image_to_mono8_or_bgr8(msg: object) -> UInt8Array:
+    """The pipeline's input from a CompressedImage, as :func:`msg_adapters.image_to_mono8_or_bgr8` for Image:
+    ``(H, W)`` uint8 for gray, ``(H, W, 3)`` uint8 BGR for colour.
+
+    16-bit pixels keep their high byte (``value >> 8``); alpha is dropped; a one-channel image whose raw encoding is
+    a Bayer pattern (``"bayer_rggb8; png compressed "``) is demosaiced to BGR.
+    """
+    fmt = parse_compressed_format(get_field(msg, "format"))
+    pixels = compressed_image_to_numpy(msg)
+    gray8: UInt8Array = (pixels >> 8).astype(np.uint8) if pixels.dtype == np.uint16 else pixels  # type: ignore[assignment]
+    if gray8.ndim == 2:
+        if fmt.source_encoding in _BAYER_TO_BGR:
+            _check_bayer_size(gray8)
+            return _cvt(gray8, _BAYER_TO_BGR[fmt.source_encoding])
+        return gray8
+    rgb_order = fmt.stored_encoding.startswith("rgb")
+    if gray8.shape[2] == 4:
+        return _cvt(gray8, cv2.COLOR_RGBA2BGR if rgb_order else cv2.COLOR_BGRA2BGR)
+    return _cvt(gray8, cv2.COLOR_RGB2BGR) if rgb_order else gray8
+
+
+def numpy_to_compressed_image(
+    array: npt.NDArray[Any],
+    codec: str,
+    msg_type: MsgFactory,
+    *,
+    header: Any = None,
+    stamp_ns: int | None = None,
+    frame_id: str = "",
+    jpeg_quality: int = 95,
+    namespace: Namespace | None = None,
+) -> Any:
+    """A ``sensor_msgs/CompressedImage`` of ``msg_type`` holding ``array`` compressed as compressed_image_transport
+    does: ``(H, W)`` uint8 gray (``"mono8; <codec> compressed "``), ``(H, W)`` uint16 (``"mono16; png compressed "``,
+    PNG only) or ``(H, W, 3)`` uint8 BGR (``"bgr8; <codec> compressed bgr8"``).
+
+    ``codec`` is one of :data:`CODECS`; the header is ``header``, or built from ``stamp_ns`` (ns) and ``frame_id``.
+    """
+    if codec not in CODECS:
+        raise UnsupportedEncodingError(f"codec must be one of {list(CODECS)}, got {codec!r}")
+    if not isinstance(array, np.ndarray):
+        raise ImageLayoutError(f"array must be a numpy ndarray, got {type(array).__name__}")
+    if array.ndim == 2 and array.dtype == np.uint8:
+        fmt = f"mono8; {codec} compressed "
+    elif array.ndim == 2 and array.dtype == np.uint16 and codec == "png":
+        fmt = "mono16; png compressed "
+    elif array.ndim == 3 and array.shape[2] == 3 and array.dtype == np.uint8:
+        fmt = f"bgr8; {codec} compressed bgr8"
+    else:
+        raise ImageLayoutError(
+            f"{codec} needs (H, W) uint8, (H, W, 3) uint8 BGR or (png only) (H, W) uint16, got {array.dtype} {array.shape}"
+        )
+    if array.shape[0] == 0 or array.shape[1] == 0:
+        raise ImageLayoutError(f"array has zero size: shape {array.shape}")
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if codec == "jpeg" else []
+    ok, encoded = cv2.imencode(".jpg" if codec == "jpeg" else ".png", np.ascontiguousarray(array), params)
+    if not ok:
+        raise ImageDecodeError(f"OpenCV could not encode a {array.dtype} {array.shape} array as {codec}")
+    header = _header_for(msg_type, header, stamp_ns, frame_id, namespace)
+    flat = np.asarray(encoded, dtype=np.uint8).reshape(-1)
+    if wants_bytes(msg_type):
+        msg = msg_type(header=header, format=fmt)
+        msg.data = flat.tobytes()  # rclpy's setter copies bytes fast (an ndarray goes element by element)
+        return msg
+    return msg_type(header=header, format=fmt, data=flat)
