@@ -27,7 +27,7 @@ from .background import run_ahead
 from .errors import InputError
 from .geometry import R_BASE_OPTICAL, R_TARTAN_OPTICAL, change_basis, make_transform, matrix_from_rotvec, se3_inverse
 from .network import DISMatcher, VONet
-from .refinement import correspondences_from_flow, essential_matrix_motion, refine_motion, sampson_distances
+from .refinement import correspondences_from_flow, essential_matrix_motion, flow_covariance, refine_motion, sampson_distances
 from .preprocess import (
     NET_HEIGHT,
     NET_WIDTH,
@@ -67,6 +67,9 @@ class MotionEstimate:
 class _Frame:
     stamp_ns: int
     features: Any
+    flow_cov: Optional[FloatArray]
+    """Covariance (3, 112, 160) px^2 of flow measured from this frame (``refinement.flow_covariance``), when the
+    motion stage refines."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,8 @@ class PendingPair:
     """Both frames' matcher features (DIS: the 640x448 gray images; PWC-Net: the feature pyramids)."""
     gray: npt.NDArray[np.uint8]
     """The current frame's 640x448 grayscale network image."""
+    prev_flow_cov: Optional[FloatArray]
+    """The previous frame's ``_Frame.flow_cov`` (the flow is measured from it)."""
     net_intrinsics: Intrinsics
     layer: torch.Tensor
     admit_ms: float
@@ -95,6 +100,8 @@ class MatchedPair:
     """(2, 112, 160) the same flow in pixels of the 640x448 network image (``estimate`` rejects it if not finite)."""
     gray: npt.NDArray[np.uint8]
     """The current frame's 640x448 grayscale network image (its texture is measured in the motion stage)."""
+    prev_flow_cov: Optional[FloatArray]
+    """Covariance (3, 112, 160) px^2 of the flow's cells (None unless the motion stage refines)."""
     net_intrinsics: Intrinsics
     """Pinhole intrinsics of the 640x448 network image."""
     layer: torch.Tensor
@@ -167,6 +174,11 @@ def motion_from_network_output(pose_normalised: npt.ArrayLike, pose_std: "tuple[
     direction = t / norm if norm > 1e-12 else np.zeros(3)
     T_tartan = make_transform(matrix_from_rotvec(r), direction)
     return change_basis(T_tartan, R_TARTAN_OPTICAL.T), norm
+
+
+def _quarter(image: npt.NDArray[np.uint8]) -> "tuple[int, int]":
+    """The flow's (rows, columns) cell grid of a network image: a quarter of its size, as every matcher outputs."""
+    return image.shape[0] // 4, image.shape[1] // 4
 
 
 def texture_fraction(gray: npt.NDArray[np.uint8]) -> float:
@@ -275,12 +287,13 @@ class VOSession:
         start = time.perf_counter()
         with torch.inference_mode():
             features, gray = self._encode(apply_transform(image, self._transform))
-        prev, self._prev = self._prev, _Frame(stamp_ns, features)
+            flow_cov = flow_covariance(gray, _quarter(gray)) if self.config.motion == "refined" else None
+        prev, self._prev = self._prev, _Frame(stamp_ns, features, flow_cov)
         if prev is None or stamp_ns - prev.stamp_ns > self.config.max_gap_ns:
             if prev is not None:
                 LOG.info("gap of %.3f s exceeds max_gap: pairing restarts", (stamp_ns - prev.stamp_ns) * 1e-9)
             return None
-        return PendingPair(stamp_ns, prev.features, features, gray, self._net_intrinsics, self._layer,
+        return PendingPair(stamp_ns, prev.features, features, gray, prev.flow_cov, self._net_intrinsics, self._layer,
                            (time.perf_counter() - start) * 1e3)
 
     def flow(self, pending: PendingPair) -> MatchedPair:
@@ -290,7 +303,8 @@ class VOSession:
             with self._matcher_arithmetic():
                 flow = self.model.flowNet.decode(pending.prev_features, pending.features).float()
             flow_px = flow[0].double().cpu().numpy() * self.flow_norm
-        return MatchedPair(pending.stamp_ns, flow, flow_px, pending.gray, pending.net_intrinsics, pending.layer,
+        return MatchedPair(pending.stamp_ns, flow, flow_px, pending.gray, pending.prev_flow_cov, pending.net_intrinsics,
+                           pending.layer,
                            pending.admit_ms + (time.perf_counter() - start) * 1e3)
 
     def estimate(self, pair: MatchedPair) -> MotionEstimate:
@@ -309,7 +323,8 @@ class VOSession:
         if not np.all(np.isfinite(pose_np)):
             raise InputError("the pose network produced a non-finite motion for this pair; frame skipped")
         T_prev_curr, raw_norm = motion_from_network_output(pose_np, self.pose_std)
-        matches = correspondences_from_flow(pair.flow_px, pair.net_intrinsics, self.config.correspondence_stride)
+        matches = correspondences_from_flow(pair.flow_px, pair.net_intrinsics, self.config.correspondence_stride,
+                                            pair.prev_flow_cov)
         if self.config.motion == "refined":
             T_essential = essential_matrix_motion(matches.every(ESSENTIAL_START_SUBSAMPLE), pair.net_intrinsics,
                                                   max_iterations=ESSENTIAL_START_MAX_ITERATIONS)

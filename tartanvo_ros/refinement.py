@@ -4,7 +4,10 @@ Both work on the flow the matching stage produced (quarter resolution, pixels of
 image, sampled at cell centres) and the network image's pinhole intrinsics.
 
 - ``refine_motion``: a few iteratively re-weighted Gauss-Newton steps on the Sampson (first-order
-  epipolar) distance of the dense correspondences, started from the network's motion. Rotation is
+  epipolar) distance of the dense correspondences, started from the network's motion. With a flow
+  covariance per correspondence (``flow_covariance``: the aperture problem, a flow is known well only
+  across image edges) each distance is divided by its expected noise along the epipolar line's normal
+  (relative to the median one), so that matches along an edge count little against it. Rotation is
   updated on SO(3), the translation direction on the unit sphere (5 degrees of freedom). Epipolar
   geometry cannot observe the sign of the translation: it is kept from the start value unless the
   reversed direction is clearly better by a cheirality vote of the inliers (points in front of both
@@ -40,19 +43,30 @@ CONVERGED_COST_FRACTION = 1e-4
 """Gauss-Newton stops when an iteration lowers the robust cost by less than this fraction."""
 SIGN_FLIP_MARGIN = 1.5
 """The translation is reversed only if the reversed one puts this many times more inliers in front of both cameras."""
+IMAGE_NOISE_GRAY = 2.0
+"""Image noise (grey levels, std) in the flow's noise model (``flow_covariance``)."""
+MATCH_WINDOW_PX2 = 64.0
+"""Pixels whose gradients determine one flow vector in the noise model (DIS's 8x8 patches)."""
+TENSOR_REGULARISER = 0.1
+"""Added to the structure tensor's diagonal (grey^2/px^2): textureless cells get a large but finite variance."""
+FLOW_NOISE_FLOOR_PX = 0.1
+"""Flow noise (px, std) that no texture removes (interpolation, model error), added in quadrature along the normal."""
 
 
 @dataclass(frozen=True)
 class Correspondences:
-    """Normalised image coordinates (N, 3) of matched points in the previous (x1) and current (x2) frame."""
+    """Normalised image coordinates (N, 3) of matched points in the previous (x1) and current (x2) frame, and
+    optionally the covariance (3, N) = (xx, xy, yy) of each x2 in pixels^2 (``flow_covariance``)."""
 
     x1: FloatArray
     x2: FloatArray
     focal_px: float
+    flow_cov: Optional[FloatArray] = None
 
     def every(self, n: int) -> "Correspondences":
         """Every ``n``-th correspondence (a cheaper sample, e.g. for RANSAC)."""
-        return Correspondences(self.x1[::n], self.x2[::n], self.focal_px)
+        cov = None if self.flow_cov is None else self.flow_cov[:, ::n]
+        return Correspondences(self.x1[::n], self.x2[::n], self.focal_px, cov)
 
     # Transposed copies (3, N): numpy's elementwise loops are fast along the long axis.
     @cached_property
@@ -74,9 +88,32 @@ def camera_matrix(k: Intrinsics) -> FloatArray:
     return np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
 
 
-def correspondences_from_flow(flow_quarter_px: FloatArray, k: Intrinsics, stride: int = 1) -> Correspondences:
-    """Dense matches from (2, h, w) quarter-resolution flow; every ``stride``-th cell in each direction."""
+def flow_covariance(gray: npt.NDArray[np.uint8], grid_hw: Tuple[int, int]) -> FloatArray:
+    """Covariance (3, h, w) = (xx, xy, yy), px^2, of flow measured from ``gray`` (the previous frame's network image)
+    on the (h, w) cell grid: ``IMAGE_NOISE_GRAY^2 / MATCH_WINDOW_PX2 * (S + TENSOR_REGULARISER I)^-1``, ``S`` the
+    structure tensor (grey^2/px^2, Sobel gradients) averaged over the cell and its 8 neighbours (the aperture
+    problem: along an edge the flow is unknown, across it well measured)."""
+    if gray.dtype != np.uint8 or gray.ndim != 2:
+        raise ValueError(f"flow_covariance needs an (H, W) uint8 image, got {gray.dtype} {gray.shape}")
+    h, w = grid_hw
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)  # grey levels per pixel
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    sxx, sxy, syy = (np.asarray(cv2.blur(cv2.resize(p, (w, h), interpolation=cv2.INTER_AREA), (3, 3)), dtype=np.float64)
+                     for p in (gx * gx, gx * gy, gy * gy))
+    sxx += TENSOR_REGULARISER
+    syy += TENSOR_REGULARISER
+    gain = IMAGE_NOISE_GRAY**2 / MATCH_WINDOW_PX2 / (sxx * syy - sxy * sxy)
+    return np.stack((syy * gain, -sxy * gain, sxx * gain))
+
+
+def correspondences_from_flow(
+    flow_quarter_px: FloatArray, k: Intrinsics, stride: int = 1, flow_cov: Optional[FloatArray] = None
+) -> Correspondences:
+    """Dense matches from (2, h, w) quarter-resolution flow; every ``stride``-th cell in each direction, with the
+    cells' flow covariance when ``flow_cov`` (3, h, w) is given."""
     _, hq, wq = flow_quarter_px.shape
+    if flow_cov is not None and flow_cov.shape != (3, hq, wq):
+        raise ValueError(f"flow_cov must have shape (3, {hq}, {wq}) like the flow, got {flow_cov.shape}")
     scale = k.width / wq
     ys, xs = np.mgrid[0:hq:stride, 0:wq:stride]
     u1 = np.stack(((xs + 0.5) * scale - 0.5, (ys + 0.5) * scale - 0.5), -1).reshape(-1, 2)
@@ -86,21 +123,52 @@ def correspondences_from_flow(flow_quarter_px: FloatArray, k: Intrinsics, stride
     x1 = np.hstack((u1, ones)) @ kinv.T
     x2 = np.hstack((u2, ones)) @ kinv.T
     keep = np.all(np.isfinite(x2), axis=1)
-    return Correspondences(x1[keep], x2[keep], 0.5 * (k.fx + k.fy))
+    cov = None if flow_cov is None else flow_cov[:, ys, xs].reshape(3, -1)[:, keep]
+    return Correspondences(x1[keep], x2[keep], 0.5 * (k.fx + k.fy), cov)
 
 
-SampsonTerms = Tuple[FloatArray, FloatArray, FloatArray, FloatArray]
-"""``E x1``, ``E^T x2`` (both (3, N)), the epipolar numerator ``x2^T E x1`` and the Sampson denominator (squared)."""
+SampsonTerms = Tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+"""``E x1``, ``E^T x2`` (both (3, N)), the epipolar numerator ``x2^T E x1``, the Sampson denominator (squared) and
+the noise weight of each distance (``_noise_weights``; ones without a flow covariance)."""
 
 
 def sampson_distances(c: Correspondences, T_prev_curr: FloatArray) -> FloatArray:
-    """Signed Sampson distance (pixels) of every correspondence under the motion ``T_prev_curr``."""
-    return _distances(c, _sampson_terms(c, _essential(T_prev_curr)))
+    """Signed Sampson distance (pixels, unweighted) of every correspondence under the motion ``T_prev_curr``."""
+    _, _, num, s, _ = _sampson_terms(c, _essential(T_prev_curr))
+    return np.asarray(num / np.sqrt(s) * c.focal_px, dtype=np.float64)
 
 
 def _distances(c: Correspondences, terms: SampsonTerms) -> FloatArray:
-    _, _, num, s = terms
-    return np.asarray(num / np.sqrt(s) * c.focal_px, dtype=np.float64)
+    """The Sampson distances (px) times their noise weights: what the refinement minimises."""
+    _, _, num, s, weight = terms
+    return np.asarray(num / np.sqrt(s) * (c.focal_px * weight), dtype=np.float64)
+
+
+def _noise_weights(c: Correspondences, ex1: FloatArray) -> FloatArray:
+    """``sqrt(median(var) / var)`` of each correspondence, ``var`` the flow's variance (px^2) along the normal of its
+    epipolar line (direction taken in normalised coordinates, i.e. for fx ~ fy) plus ``FLOW_NOISE_FLOOR_PX^2``."""
+    if c.flow_cov is None:
+        return np.ones(ex1.shape[1])
+    cxx, cxy, cyy = c.flow_cov
+    nx, ny = ex1[0], ex1[1]
+    nx2, ny2 = nx * nx, ny * ny
+    var = nx2 * cxx
+    var += (2.0 * nx * ny) * cxy
+    var += ny2 * cyy
+    var /= np.maximum(nx2 + ny2, 1e-36)
+    np.maximum(var, 0.0, out=var)  # a covariance that is not positive semi-definite gives no negative variance
+    var += FLOW_NOISE_FLOOR_PX**2
+    return np.asarray(np.sqrt(_median(var) / var), dtype=np.float64)
+
+
+def _median(values: FloatArray) -> float:
+    """``np.median`` of a 1-D array (the same value) at a third of its overhead on ~1000 values."""
+    n = values.shape[0]
+    k = n // 2
+    if n % 2:
+        return float(np.partition(values, k)[k])
+    low, high = np.partition(values, (k - 1, k))[k - 1:k + 1]
+    return float(0.5 * (low + high))
 
 
 def _sampson_terms(c: Correspondences, e: FloatArray) -> SampsonTerms:
@@ -109,7 +177,7 @@ def _sampson_terms(c: Correspondences, e: FloatArray) -> SampsonTerms:
     etx2 = e.T @ c.x2_t
     num = np.einsum("ij,ij->j", c.x2_t, ex1)
     s = np.maximum(ex1[0] ** 2 + ex1[1] ** 2 + etx2[0] ** 2 + etx2[1] ** 2, 1e-18)
-    return ex1, etx2, num, s
+    return ex1, etx2, num, s, _noise_weights(c, ex1)
 
 
 def _tangent_basis(t: FloatArray) -> FloatArray:
@@ -157,11 +225,12 @@ def _essential_jacobian(rotation: FloatArray, t: FloatArray, basis: FloatArray) 
 
 def _jacobian(c: Correspondences, T: FloatArray, basis: FloatArray, terms: SampsonTerms) -> FloatArray:
     """Analytic derivative (5, N) of the Sampson distances (px) at ``T`` in ``_compose``'s parameters, from the
-    ``SampsonTerms`` at ``T`` (computed once per candidate, for its cost).
+    ``SampsonTerms`` at ``T`` (computed once per candidate, for its cost), times the noise weights (held fixed, as
+    iteratively re-weighted least squares does).
 
     With ``D = dE/dp``: ``d num = x2^T D x1`` and ``d s = 2 sum_{j<2} ((E x1)_j (D x1)_j + (E^T x2)_j (D^T x2)_j)``.
     """
-    ex1, etx2, num, s = terms
+    ex1, etx2, num, s, weight = terms
     d_e = _essential_jacobian(T[:3, :3], T[:3, 3], basis)  # (p, j, k)
     dnum = d_e.reshape(5, 9) @ c.outer_t  # (5, N)
     dx1 = d_e[:, :2, :].transpose(1, 0, 2).reshape(10, 3) @ c.x1_t  # row 5 j + p: (D_p x1)_j, j < 2
@@ -169,7 +238,7 @@ def _jacobian(c: Correspondences, T: FloatArray, basis: FloatArray, terms: Samps
     ds = 2.0 * (ex1[0] * dx1[:5] + ex1[1] * dx1[5:] + etx2[0] * dtx2[:5] + etx2[1] * dtx2[5:])
     d = np.sqrt(s)
     jac = dnum / d - (num / (2.0 * s * d)) * ds
-    return jac * c.focal_px
+    return jac * (c.focal_px * weight)
 
 
 def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "tuple[FloatArray, FloatArray]":
@@ -202,7 +271,8 @@ def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "
 def refine_motion(
     c: Correspondences, T_init: FloatArray, iterations: int = 8, extra_starts: Sequence[FloatArray] = ()
 ) -> Tuple[FloatArray, float]:
-    """Robust Gauss-Newton refinement on the Sampson distance; returns (T, median distance px).
+    """Robust Gauss-Newton refinement on the (noise-weighted) Sampson distance; returns (T, median unweighted
+    distance px).
 
     Starts from ``T_init`` (the network's motion) and from each of ``extra_starts`` (e.g. the
     essential-matrix solution, which escapes the rotation/translation ambiguity the network can fall
@@ -221,7 +291,7 @@ def refine_motion(
         if best is None or _robust_cost(residual) < _robust_cost(best[1]):
             best = (T, residual)
     assert best is not None
-    return _vote_sign(c, best[0], best[1]), float(np.median(np.abs(best[1])))
+    return _vote_sign(c, best[0], best[1]), float(np.median(np.abs(sampson_distances(c, best[0]))))
 
 
 def _vote_sign(c: Correspondences, T: FloatArray, residual: FloatArray) -> FloatArray:

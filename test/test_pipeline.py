@@ -308,3 +308,22 @@ def test_texture_fraction_counts_pixels_whose_gradient_exceeds_the_threshold(ste
     gray = np.full((24, 32), 100, np.uint8)
     gray[:, 16:] += step
     assert texture_fraction(gray) == pytest.approx(textured_columns / 32)
+
+
+@pytest.mark.parametrize("motion", ["refined", "network"])
+def test_a_pair_carries_the_flow_covariance_of_its_previous_frame(random_model, motion):
+    """The refinement weights the flow by the texture of the frame it is measured from (the previous one)."""
+    from tartanvo_ros.refinement import flow_covariance
+
+    session = VOSession(random_model, PipelineConfig(motion=motion))
+    first, second = textured(4)[:, :, 0], textured(5)[:, :, 0]
+    assert session.admit(first, 0, K752) is None
+    pending = session.admit(second, 50_000_000, K752)
+    assert pending is not None
+    if motion == "network":  # nothing refines: not computed
+        assert pending.prev_flow_cov is None
+        return
+    prev_gray = np.ascontiguousarray(first[16:464, 56:696])  # the 640x448 centre crop of the 752x480 frame
+    np.testing.assert_array_equal(pending.prev_flow_cov, flow_covariance(prev_gray, (112, 160)))
+    assert not np.array_equal(pending.prev_flow_cov, flow_covariance(pending.gray, (112, 160)))
+    assert session.flow(pending).prev_flow_cov is pending.prev_flow_cov

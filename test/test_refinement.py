@@ -141,3 +141,92 @@ def test_degenerate_flow_gives_no_essential_matrix_and_refinement_keeps_its_star
     assert essential_matrix_motion(c, K) is None
     T, _ = refine_motion(c, TRUTH)
     assert np.all(np.isfinite(T))
+
+
+# --- the flow's noise model (aperture problem) -------------------------------------------------------------
+
+
+def test_flow_covariance_of_a_flat_image_is_the_regularised_isotropic_bound():
+    from tartanvo_ros.refinement import IMAGE_NOISE_GRAY, MATCH_WINDOW_PX2, TENSOR_REGULARISER, flow_covariance
+
+    cov = flow_covariance(np.full((448, 640), 90, np.uint8), (112, 160))
+    assert cov.shape == (3, 112, 160)
+    bound = IMAGE_NOISE_GRAY**2 / MATCH_WINDOW_PX2 / TENSOR_REGULARISER
+    np.testing.assert_allclose(cov[0], bound, rtol=1e-6)
+    np.testing.assert_allclose(cov[2], bound, rtol=1e-6)
+    np.testing.assert_allclose(cov[1], 0.0, atol=1e-12)
+
+
+def test_flow_covariance_is_small_across_an_edge_and_large_along_it():
+    from tartanvo_ros.refinement import flow_covariance
+
+    xs = np.arange(640)
+    stripes = np.tile(128 + 60 * np.sin(2 * np.pi * xs / 16.0), (448, 1)).astype(np.uint8)  # vertical stripes
+    cov = flow_covariance(stripes, (112, 160))
+    inner = cov[:, 2:-2, 2:-2]
+    assert np.all(inner[0] < 0.01)  # horizontal flow (across the stripes): well measured
+    assert np.all(inner[2] > 0.5)  # vertical flow (along them): only the regulariser bounds it
+    assert np.max(np.abs(inner[1])) < 1e-3
+    np.testing.assert_allclose(flow_covariance(np.ascontiguousarray(stripes.T[:448, :640]), (112, 160))[0, 2:-2, 2:-2] > 0.5,
+                               True)  # the same stripes turned horizontal: now x is the unknown direction
+
+
+def test_flow_covariance_rejects_non_gray_images():
+    from tartanvo_ros.refinement import flow_covariance
+
+    with pytest.raises(ValueError, match="uint8"):
+        flow_covariance(np.zeros((448, 640), np.float32), (112, 160))
+
+
+def test_correspondences_carry_the_covariance_of_their_cells():
+    rng = np.random.default_rng(2)
+    cov = rng.uniform(0.01, 1.0, (3, 112, 160))
+    flow = exact_quarter_flow(TRUTH)
+    flow[0, 0, 4] = np.nan  # cell (row 0, column 4): dropped together with its covariance
+    c = correspondences_from_flow(flow, K, stride=4, flow_cov=cov)
+    expected = cov[:, ::4, ::4].reshape(3, -1)
+    np.testing.assert_array_equal(c.flow_cov, np.delete(expected, 1, axis=1))
+    np.testing.assert_array_equal(c.every(3).flow_cov, c.flow_cov[:, ::3])
+    with pytest.raises(ValueError, match="shape"):
+        correspondences_from_flow(flow, K, flow_cov=cov[:, :-1])
+
+
+def test_uniform_covariance_changes_nothing_and_distances_stay_unweighted():
+    rng = np.random.default_rng(3)
+    flow = exact_quarter_flow(TRUTH) + rng.normal(0, 0.5, (2, 112, 160))
+    plain = correspondences_from_flow(flow, K, stride=4)
+    uniform = correspondences_from_flow(flow, K, stride=4, flow_cov=np.stack([np.full((112, 160), v) for v in (0.2, 0.0, 0.2)]))
+    start = motion([0.8, -1.5, 0.4], [0.35, -0.2, 1.0])
+    T_plain, med_plain = refine_motion(plain, start)
+    T_uniform, med_uniform = refine_motion(uniform, start)
+    np.testing.assert_allclose(T_uniform, T_plain, atol=1e-12)
+    assert med_uniform == pytest.approx(med_plain)
+    skewed = correspondences_from_flow(flow, K, stride=4, flow_cov=rng.uniform(0.01, 1.0, (3, 112, 160)) * [[[1]], [[0]], [[1]]])
+    np.testing.assert_array_equal(sampson_distances(skewed, start), sampson_distances(plain, start))  # pixels, unweighted
+
+
+def test_weighting_by_the_flow_covariance_discounts_matches_along_edges():
+    """Half the cells have flow noise of 2 px along one axis (an edge's direction) and say so in their covariance:
+    the weighted refinement is more accurate than the unweighted one."""
+    errors = {"weighted": [], "unweighted": []}
+    for seed in range(6):
+        rng = np.random.default_rng(100 + seed)
+        flow = exact_quarter_flow(TRUTH, seed=seed)
+        cov = np.zeros((3, 112, 160))
+        cov[0] = cov[2] = 0.05**2
+        along_x = rng.random((112, 160)) < 0.5
+        flow[0][along_x] += rng.normal(0, 2.0, np.count_nonzero(along_x))
+        cov[0][along_x] = 2.0**2
+        flow += rng.normal(0, 0.05, flow.shape)
+        for name, c in (("weighted", correspondences_from_flow(flow, K, stride=2, flow_cov=cov)),
+                        ("unweighted", correspondences_from_flow(flow, K, stride=2))):
+            T, _ = refine_motion(c, motion([0.8, -1.8, 0.6], [0.25, -0.05, 1.0]))
+            errors[name].append(direction_error_deg(T[:3, 3], TRUTH[:3, 3]) + np.degrees(rotation_angle(T[:3, :3].T @ TRUTH[:3, :3])))
+    assert np.mean(errors["weighted"]) < 0.5 * np.mean(errors["unweighted"])
+
+
+def test_a_covariance_that_is_not_positive_semi_definite_gives_finite_weights():
+    bad = np.stack([np.full((112, 160), 0.01), np.full((112, 160), 1.0), np.full((112, 160), 0.01)])  # |cxy| > cxx, cyy
+    c = correspondences_from_flow(exact_quarter_flow(TRUTH), K, stride=4, flow_cov=bad)
+    T, residual = refine_motion(c, motion([0.8, -1.8, 0.6], [0.25, -0.05, 1.0]))
+    assert np.isfinite(residual) and direction_error_deg(T[:3, 3], TRUTH[:3, 3]) < 0.1  # NaN weights would stop it at the start
