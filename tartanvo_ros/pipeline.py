@@ -67,9 +67,8 @@ class MotionEstimate:
 class _Frame:
     stamp_ns: int
     features: Any
-    flow_cov: Optional[FloatArray]
-    """Covariance (3, 112, 160) px^2 of flow measured from this frame (``refinement.flow_covariance``), when the
-    motion stage refines."""
+    gray: Optional[npt.NDArray[np.uint8]]
+    """The 640x448 grayscale network image, kept when the motion stage refines (the next pair's flow noise)."""
 
 
 @dataclass(frozen=True)
@@ -82,8 +81,8 @@ class PendingPair:
     """Both frames' matcher features (DIS: the 640x448 gray images; PWC-Net: the feature pyramids)."""
     gray: npt.NDArray[np.uint8]
     """The current frame's 640x448 grayscale network image."""
-    prev_flow_cov: Optional[FloatArray]
-    """The previous frame's ``_Frame.flow_cov`` (the flow is measured from it)."""
+    prev_gray: Optional[npt.NDArray[np.uint8]]
+    """The previous frame's network image when the motion stage refines (``flow`` derives the flow's noise from it)."""
     net_intrinsics: Intrinsics
     layer: torch.Tensor
     admit_ms: float
@@ -101,7 +100,8 @@ class MatchedPair:
     gray: npt.NDArray[np.uint8]
     """The current frame's 640x448 grayscale network image (its texture is measured in the motion stage)."""
     prev_flow_cov: Optional[FloatArray]
-    """Covariance (3, 112, 160) px^2 of the flow's cells (None unless the motion stage refines)."""
+    """Covariance (3, 112, 160) px^2 of the flow's cells (``refinement.flow_covariance`` of the previous frame,
+    from which the flow is measured); None unless the motion stage refines."""
     net_intrinsics: Intrinsics
     """Pinhole intrinsics of the 640x448 network image."""
     layer: torch.Tensor
@@ -287,13 +287,12 @@ class VOSession:
         start = time.perf_counter()
         with torch.inference_mode():
             features, gray = self._encode(apply_transform(image, self._transform))
-            flow_cov = flow_covariance(gray, _quarter(gray)) if self.config.motion == "refined" else None
-        prev, self._prev = self._prev, _Frame(stamp_ns, features, flow_cov)
+        prev, self._prev = self._prev, _Frame(stamp_ns, features, gray if self.config.motion == "refined" else None)
         if prev is None or stamp_ns - prev.stamp_ns > self.config.max_gap_ns:
             if prev is not None:
                 LOG.info("gap of %.3f s exceeds max_gap: pairing restarts", (stamp_ns - prev.stamp_ns) * 1e-9)
             return None
-        return PendingPair(stamp_ns, prev.features, features, gray, prev.flow_cov, self._net_intrinsics, self._layer,
+        return PendingPair(stamp_ns, prev.features, features, gray, prev.gray, self._net_intrinsics, self._layer,
                            (time.perf_counter() - start) * 1e3)
 
     def flow(self, pending: PendingPair) -> MatchedPair:
@@ -303,8 +302,9 @@ class VOSession:
             with self._matcher_arithmetic():
                 flow = self.model.flowNet.decode(pending.prev_features, pending.features).float()
             flow_px = flow[0].double().cpu().numpy() * self.flow_norm
-        return MatchedPair(pending.stamp_ns, flow, flow_px, pending.gray, pending.prev_flow_cov, pending.net_intrinsics,
-                           pending.layer,
+        prev_gray = pending.prev_gray
+        flow_cov = None if prev_gray is None else flow_covariance(prev_gray, _quarter(prev_gray))
+        return MatchedPair(pending.stamp_ns, flow, flow_px, pending.gray, flow_cov, pending.net_intrinsics, pending.layer,
                            pending.admit_ms + (time.perf_counter() - start) * 1e3)
 
     def estimate(self, pair: MatchedPair) -> MotionEstimate:

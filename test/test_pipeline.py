@@ -320,10 +320,11 @@ def test_a_pair_carries_the_flow_covariance_of_its_previous_frame(random_model, 
     assert session.admit(first, 0, K752) is None
     pending = session.admit(second, 50_000_000, K752)
     assert pending is not None
+    pair = session.flow(pending)
     if motion == "network":  # nothing refines: not computed
-        assert pending.prev_flow_cov is None
+        assert pending.prev_gray is None and pair.prev_flow_cov is None
         return
     prev_gray = np.ascontiguousarray(first[16:464, 56:696])  # the 640x448 centre crop of the 752x480 frame
-    np.testing.assert_array_equal(pending.prev_flow_cov, flow_covariance(prev_gray, (112, 160)))
-    assert not np.array_equal(pending.prev_flow_cov, flow_covariance(pending.gray, (112, 160)))
-    assert session.flow(pending).prev_flow_cov is pending.prev_flow_cov
+    np.testing.assert_array_equal(pending.prev_gray, prev_gray)
+    np.testing.assert_array_equal(pair.prev_flow_cov, flow_covariance(prev_gray, (112, 160)))
+    assert not np.array_equal(pair.prev_flow_cov, flow_covariance(pending.gray, (112, 160)))
