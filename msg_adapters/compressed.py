@@ -62,9 +62,9 @@ def parse_compressed_format(fmt: object) -> CompressedFormat:
         raise UnsupportedEncodingError(
             f"CompressedImage.format {fmt!r} is a compressedDepth (depth image) stream, not a camera image"
         )
-    if len(tokens) == 1 and not source:
-        codec, stored = tokens[0], ""
-    elif len(tokens) in (2, 3) and tokens[1] == "compressed":
+    if len(tokens) <= 1 and not source:  # a bare codec name, or nothing (cv2.imdecode recognises the data itself)
+        codec, stored = (tokens[0] if tokens else ""), ""
+    elif len(tokens) in (2, 3) and tokens[1].lower() == "compressed":
         codec, stored = tokens[0], tokens[2] if len(tokens) == 3 else ""
     else:
         raise UnsupportedEncodingError(
@@ -106,15 +106,17 @@ def compressed_image_to_mono8_or_bgr8(msg: object) -> UInt8Array:
     ``(H, W)`` uint8 for gray, ``(H, W, 3)`` uint8 BGR for colour.
 
     16-bit pixels keep their high byte (``value >> 8``); alpha is dropped; a one-channel image whose raw encoding is
-    a Bayer pattern (``"bayer_rggb8; png compressed "``) is demosaiced to BGR.
+    a Bayer pattern (``"bayer_rggb8; png compressed "``, or ``bayer_*16`` after keeping the high byte) is demosaiced
+    to BGR.
     """
     fmt = parse_compressed_format(get_field(msg, "format"))
     pixels = compressed_image_to_numpy(msg)
     gray8: UInt8Array = (pixels >> 8).astype(np.uint8) if pixels.dtype == np.uint16 else pixels  # type: ignore[assignment]
     if gray8.ndim == 2:
-        if fmt.source_encoding in _BAYER_TO_BGR:
+        bayer = fmt.source_encoding[:-2] + "8" if fmt.source_encoding.endswith("16") else fmt.source_encoding
+        if bayer in _BAYER_TO_BGR:  # bayer_*8, or bayer_*16 after keeping the high byte
             _check_bayer_size(gray8)
-            return _cvt(gray8, _BAYER_TO_BGR[fmt.source_encoding])
+            return _cvt(gray8, _BAYER_TO_BGR[bayer])
         return gray8
     rgb_order = fmt.stored_encoding.startswith("rgb")
     if gray8.shape[2] == 4:

@@ -36,9 +36,9 @@ from .preprocess import Intrinsics
 FloatArray = npt.NDArray[np.float64]
 
 CAUCHY_SCALE_PX = 0.5
-"""Scale of the Cauchy robust weight on the Sampson distance, in pixels."""
+"""Scale of the Cauchy robust weight on the (noise-weighted) Sampson distance, in pixels at the median flow noise."""
 CHEIRALITY_INLIER_PX = 2.0
-"""Correspondences within this Sampson distance vote on the sign of the translation."""
+"""Correspondences within this (noise-weighted) Sampson distance vote on the sign of the translation."""
 CONVERGED_COST_FRACTION = 1e-4
 """Gauss-Newton stops when an iteration lowers the robust cost by less than this fraction."""
 SIGN_FLIP_MARGIN = 1.5
@@ -147,7 +147,7 @@ def _distances(c: Correspondences, terms: SampsonTerms) -> FloatArray:
 def _noise_weights(c: Correspondences, ex1: FloatArray) -> FloatArray:
     """``sqrt(median(var) / var)`` of each correspondence, ``var`` the flow's variance (px^2) along the normal of its
     epipolar line (direction taken in normalised coordinates, i.e. for fx ~ fy) plus ``FLOW_NOISE_FLOOR_PX^2``."""
-    if c.flow_cov is None:
+    if c.flow_cov is None or ex1.shape[1] == 0:
         return np.ones(ex1.shape[1])
     cxx, cxy, cyy = c.flow_cov
     nx, ny = ex1[0], ex1[1]

@@ -63,6 +63,8 @@ def _encoded(array_: np.ndarray, ext: str) -> bytes:
         (" PNG ", CompressedFormat("", "png", "")),
         ("jpg", CompressedFormat("", "jpeg", "")),
         ("webp", CompressedFormat("", "webp", "")),
+        ("", CompressedFormat("", "", "")),
+        ("rgb8; JPEG Compressed bgr8", CompressedFormat("rgb8", "jpeg", "bgr8")),
     ],
 )
 def test_parse_format_reads_image_transport_and_bare_codec_strings(fmt: str, expected: CompressedFormat) -> None:
@@ -75,7 +77,7 @@ def test_parse_format_rejects_depth_streams(fmt: str) -> None:
         parse_compressed_format(fmt)
 
 
-@pytest.mark.parametrize("fmt", ["", "rgb8; jpeg", "a; b; c", "rgb8; jpeg packed bgr8", "rgb8; jpeg compressed bgr8 x"])
+@pytest.mark.parametrize("fmt", ["rgb8;", "rgb8; jpeg", "a; b; c", "rgb8; jpeg packed bgr8", "rgb8; jpeg compressed bgr8 x"])
 def test_parse_format_rejects_unreadable_strings(fmt: str) -> None:
     with pytest.raises(UnsupportedEncodingError, match="CompressedImage.format"):
         parse_compressed_format(fmt)
@@ -153,6 +155,20 @@ def test_bayer_png_is_demosaiced_as_the_raw_image_would_be(msg_type: Any) -> Non
     out = msg_adapters.compressed_image_to_mono8_or_bgr8(compressed)
     assert out.shape == (10, 12, 3)
     np.testing.assert_array_equal(out, msg_adapters.image_to_mono8_or_bgr8(raw))
+
+
+def test_bayer_16_bit_png_is_demosaiced_from_its_high_byte(msg_type: Any) -> None:
+    mosaic16 = (_textured((10, 12), seed=8).astype(np.uint16) << 8) | 0x5A
+    compressed = _raw_msg(msg_type, "bayer_gbrg16; png compressed ", _encoded(mosaic16, ".png"))
+    expected = msg_adapters.image_to_mono8_or_bgr8(msg_adapters.numpy_to_image((mosaic16 >> 8).astype(np.uint8), "bayer_gbrg8",
+                                                                               ROSBAGS_IMAGE))
+    np.testing.assert_array_equal(msg_adapters.compressed_image_to_mono8_or_bgr8(compressed), expected)
+
+
+def test_empty_format_decodes_by_the_data_itself(msg_type: Any) -> None:
+    gray = _textured((7, 9), seed=9)
+    np.testing.assert_array_equal(msg_adapters.compressed_image_to_mono8_or_bgr8(_raw_msg(msg_type, "", _encoded(gray, ".png"))),
+                                  gray)
 
 
 def test_data_as_list_and_array_array_are_read() -> None:

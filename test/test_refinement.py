@@ -230,3 +230,10 @@ def test_a_covariance_that_is_not_positive_semi_definite_gives_finite_weights():
     c = correspondences_from_flow(exact_quarter_flow(TRUTH), K, stride=4, flow_cov=bad)
     T, residual = refine_motion(c, motion([0.8, -1.8, 0.6], [0.25, -0.05, 1.0]))
     assert np.isfinite(residual) and direction_error_deg(T[:3, 3], TRUTH[:3, 3]) < 0.1  # NaN weights would stop it at the start
+
+
+def test_no_correspondences_with_a_covariance_give_no_distances():
+    from tartanvo_ros.refinement import Correspondences
+
+    empty = Correspondences(np.zeros((0, 3)), np.zeros((0, 3)), 300.0, np.zeros((3, 0)))
+    assert sampson_distances(empty, TRUTH).shape == (0,)

@@ -143,11 +143,12 @@ def _topics(*pairs: tuple[str, str]) -> list[TopicInfo]:
         (_topics(("/x/image_raw/compressed", COMPRESSED_IMAGE_TYPE), ("/x/camera_info", CAMERA_INFO_TYPE)),
          "/x/image_raw/compressed"),
         (_topics(("/a/image_raw", IMAGE_TYPE), ("/b/image_raw", IMAGE_TYPE), ("/a/image_raw/compressed", COMPRESSED_IMAGE_TYPE)),
-         "/a/image_raw/compressed"),
+         None),  # two raw cameras: ambiguous, not a guess at the compressed copy of one
+        (_topics(("/a/image", IMAGE_TYPE), ("/b/image/compressed", COMPRESSED_IMAGE_TYPE)), "/a/image"),
         (_topics(("/a/image_raw/compressed", COMPRESSED_IMAGE_TYPE), ("/b/image_raw/compressed", COMPRESSED_IMAGE_TYPE)), None),
     ],
     ids=["compressed_only", "raw_and_compressed", "raw_and_compressed_unknown_name", "known_compressed_before_only_raw",
-         "only_compressed", "two_raw_one_compressed", "two_compressed"],
+         "only_compressed", "two_raw_one_compressed", "one_raw_one_compressed_unknown_names", "two_compressed"],
 )
 def test_image_topic_auto_detection(topics, expected):
     found = pick_image_topic(topics, None)

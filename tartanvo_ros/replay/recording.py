@@ -10,8 +10,8 @@ Topic auto-detection (first match; ``--image-topic`` etc. override it):
 
 - image (:func:`pick_image_topic`): :data:`IMAGE_TOPICS` (EuRoC, realsense-ros infra1 and colour) as
   ``sensor_msgs/Image``, then the same names with ``/compressed`` as ``sensor_msgs/CompressedImage``, else the
-  only ``sensor_msgs/Image`` topic, else the only ``sensor_msgs/CompressedImage`` topic (raw images are
-  preferred where a camera is recorded both ways);
+  only ``sensor_msgs/Image`` topic, else (no ``sensor_msgs/Image`` topic at all) the only
+  ``sensor_msgs/CompressedImage`` topic (raw images are preferred where a camera is recorded both ways);
 - camera info: ``camera_info`` next to the image topic (``/cam0/camera_info``, ``.../infra1/camera_info``; for
   ``/cam0/image_raw/compressed`` also ``/cam0/camera_info``);
 - ground truth: :data:`GROUND_TRUTH_TOPICS` (Vicon, Leica, T265 odometry).
@@ -151,8 +151,8 @@ def pick_topic(
 
 def pick_image_topic(topics: Sequence[TopicInfo], override: Optional[str]) -> Optional[TopicInfo]:
     """The image topic: ``override`` (must exist as Image or CompressedImage), else the first of :data:`IMAGE_TOPICS`
-    as Image, then of ``<IMAGE_TOPICS>/compressed`` as CompressedImage, else the only Image topic, else the only
-    CompressedImage topic; None if there is none."""
+    as Image, then of ``<IMAGE_TOPICS>/compressed`` as CompressedImage, else the only Image topic, else (a bag with
+    no Image topic at all) the only CompressedImage topic; None if there is none or the choice is ambiguous."""
     if override is not None:
         return pick_topic(topics, override, (), IMAGE_TYPES, "image")
     by_name = {t.name: t for t in topics}
@@ -161,11 +161,9 @@ def pick_image_topic(topics: Sequence[TopicInfo], override: Optional[str]) -> Op
         for name in names:
             if name in by_name and by_name[name].msgtype == msgtype:
                 return by_name[name]
-    for msgtype in IMAGE_TYPES:
-        typed = [t for t in topics if t.msgtype == msgtype]
-        if len(typed) == 1:
-            return typed[0]
-    return None
+    raw = [t for t in topics if t.msgtype == IMAGE_TYPE]
+    typed = raw or [t for t in topics if t.msgtype == COMPRESSED_IMAGE_TYPE]  # several raw topics: ambiguous, no guess
+    return typed[0] if len(typed) == 1 else None
 
 
 def camera_info_topic_for(image_topic: str) -> str:
