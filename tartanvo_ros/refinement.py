@@ -56,17 +56,19 @@ FLOW_NOISE_FLOOR_PX = 0.1
 @dataclass(frozen=True)
 class Correspondences:
     """Normalised image coordinates (N, 3) of matched points in the previous (x1) and current (x2) frame, and
-    optionally the covariance (3, N) = (xx, xy, yy) of each x2 in pixels^2 (``flow_covariance``)."""
+    optionally the covariance (3, N) = (xx, xy, yy) of each x2 in pixels^2 (``flow_covariance``). ``focal_px`` is
+    the mean focal length (it turns normalised distances into pixels), ``fx_over_fy`` the pixel aspect ratio."""
 
     x1: FloatArray
     x2: FloatArray
     focal_px: float
     flow_cov: Optional[FloatArray] = None
+    fx_over_fy: float = 1.0
 
     def every(self, n: int) -> "Correspondences":
         """Every ``n``-th correspondence (a cheaper sample, e.g. for RANSAC)."""
         cov = None if self.flow_cov is None else self.flow_cov[:, ::n]
-        return Correspondences(self.x1[::n], self.x2[::n], self.focal_px, cov)
+        return Correspondences(self.x1[::n], self.x2[::n], self.focal_px, cov, self.fx_over_fy)
 
     # Transposed copies (3, N): numpy's elementwise loops are fast along the long axis.
     @cached_property
@@ -124,7 +126,7 @@ def correspondences_from_flow(
     x2 = np.hstack((u2, ones)) @ kinv.T
     keep = np.all(np.isfinite(x2), axis=1)
     cov = None if flow_cov is None else flow_cov[:, ys, xs].reshape(3, -1)[:, keep]
-    return Correspondences(x1[keep], x2[keep], 0.5 * (k.fx + k.fy), cov)
+    return Correspondences(x1[keep], x2[keep], 0.5 * (k.fx + k.fy), cov, k.fx / k.fy)
 
 
 SampsonTerms = Tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -146,11 +148,12 @@ def _distances(c: Correspondences, terms: SampsonTerms) -> FloatArray:
 
 def _noise_weights(c: Correspondences, ex1: FloatArray) -> FloatArray:
     """``sqrt(median(var) / var)`` of each correspondence, ``var`` the flow's variance (px^2) along the normal of its
-    epipolar line (direction taken in normalised coordinates, i.e. for fx ~ fy) plus ``FLOW_NOISE_FLOOR_PX^2``."""
+    epipolar line in the image (``(l_0 / fx, l_1 / fy)`` for the normalised line ``l = E x1``) plus
+    ``FLOW_NOISE_FLOOR_PX^2``."""
     if c.flow_cov is None or ex1.shape[1] == 0:
         return np.ones(ex1.shape[1])
     cxx, cxy, cyy = c.flow_cov
-    nx, ny = ex1[0], ex1[1]
+    nx, ny = ex1[0], ex1[1] * c.fx_over_fy  # the normal in pixels, up to the common factor 1 / fx
     nx2, ny2 = nx * nx, ny * ny
     var = nx2 * cxx
     var += (2.0 * nx * ny) * cxy

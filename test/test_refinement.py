@@ -237,3 +237,24 @@ def test_no_correspondences_with_a_covariance_give_no_distances():
 
     empty = Correspondences(np.zeros((0, 3)), np.zeros((0, 3)), 300.0, np.zeros((3, 0)))
     assert sampson_distances(empty, TRUTH).shape == (0,)
+
+
+@pytest.mark.parametrize("fx_over_fy", [1.0, 2.0])
+def test_noise_weights_take_the_epipolar_normal_in_pixels(fx_over_fy):
+    """Line l = (1, 1, 0) in normalised coordinates has the pixel normal (1/fx, 1/fy): with fx = 2 fy it points
+    mostly along y, so a match noisy only along y weighs less than one noisy only along x."""
+    from tartanvo_ros.refinement import FLOW_NOISE_FLOOR_PX, Correspondences, _noise_weights
+
+    cov = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])  # point 0: noise along x only; point 1: along y only
+    c = Correspondences(np.zeros((2, 3)), np.zeros((2, 3)), 300.0, cov, fx_over_fy)
+    weights = _noise_weights(c, np.array([[1.0, 1.0], [1.0, 1.0], [0.0, 0.0]]))
+    n = np.array([1.0, fx_over_fy]) / np.hypot(1.0, fx_over_fy)
+    var = np.array([n[0] ** 2, n[1] ** 2]) + FLOW_NOISE_FLOOR_PX**2
+    np.testing.assert_allclose(weights, np.sqrt(np.median(var) / var))
+    assert (weights[0] > weights[1]) == (fx_over_fy > 1.0) and (weights[0] == weights[1]) == (fx_over_fy == 1.0)
+
+
+def test_correspondences_carry_the_pixel_aspect_ratio():
+    k = Intrinsics(fx=400.0, fy=200.0, cx=319.5, cy=223.5, width=640, height=448)
+    c = correspondences_from_flow(np.zeros((2, 112, 160)), k, stride=8)
+    assert c.fx_over_fy == 2.0 and c.every(2).fx_over_fy == 2.0 and c.focal_px == 300.0
