@@ -79,7 +79,11 @@ def compressed_image_to_numpy(msg: object) -> npt.NDArray[np.uint8] | npt.NDArra
 
     Raises :class:`ImageDecodeError` when ``data`` is empty or not a readable image of its codec.
     """
-    fmt = parse_compressed_format(get_field(msg, "format"))
+    return _decode(msg, parse_compressed_format(get_field(msg, "format")))
+
+
+def _decode(msg: object, fmt: CompressedFormat) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
+    """:func:`compressed_image_to_numpy` of a message whose ``format`` is already parsed (``fmt``)."""
     data = _data_as_uint8(get_field(msg, "data"), "CompressedImage.data")
     if data.size == 0:
         raise ImageDecodeError("CompressedImage.data is empty")
@@ -110,7 +114,7 @@ def compressed_image_to_mono8_or_bgr8(msg: object) -> UInt8Array:
     to BGR.
     """
     fmt = parse_compressed_format(get_field(msg, "format"))
-    pixels = compressed_image_to_numpy(msg)
+    pixels = _decode(msg, fmt)
     gray8: UInt8Array = (pixels >> 8).astype(np.uint8) if pixels.dtype == np.uint16 else pixels  # type: ignore[assignment]
     if gray8.ndim == 2:
         bayer = fmt.source_encoding[:-2] + "8" if fmt.source_encoding.endswith("16") else fmt.source_encoding

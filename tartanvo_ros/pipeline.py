@@ -176,11 +176,6 @@ def motion_from_network_output(pose_normalised: npt.ArrayLike, pose_std: "tuple[
     return change_basis(T_tartan, R_TARTAN_OPTICAL.T), norm
 
 
-def _quarter(image: npt.NDArray[np.uint8]) -> "tuple[int, int]":
-    """The flow's (rows, columns) cell grid of a network image: a quarter of its size, as every matcher outputs."""
-    return image.shape[0] // 4, image.shape[1] // 4
-
-
 def texture_fraction(gray: npt.NDArray[np.uint8]) -> float:
     """Fraction of pixels whose Sobel gradient magnitude exceeds ``TEXTURE_GRADIENT_THRESHOLD``."""
     gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
@@ -303,7 +298,7 @@ class VOSession:
                 flow = self.model.flowNet.decode(pending.prev_features, pending.features).float()
             flow_px = flow[0].double().cpu().numpy() * self.flow_norm
         prev_gray = pending.prev_gray
-        flow_cov = None if prev_gray is None else flow_covariance(prev_gray, _quarter(prev_gray))
+        flow_cov = None if prev_gray is None else flow_covariance(prev_gray, (flow_px.shape[1], flow_px.shape[2]))
         return MatchedPair(pending.stamp_ns, flow, flow_px, pending.gray, flow_cov, pending.net_intrinsics, pending.layer,
                            pending.admit_ms + (time.perf_counter() - start) * 1e3)
 

@@ -136,7 +136,7 @@ the noise weight of each distance (``_noise_weights``; ones without a flow covar
 
 def sampson_distances(c: Correspondences, T_prev_curr: FloatArray) -> FloatArray:
     """Signed Sampson distance (pixels, unweighted) of every correspondence under the motion ``T_prev_curr``."""
-    _, _, num, s, _ = _sampson_terms(c, _essential(T_prev_curr))
+    _, _, num, s = _epipolar_terms(c, _essential(T_prev_curr))
     return np.asarray(num / np.sqrt(s) * c.focal_px, dtype=np.float64)
 
 
@@ -174,12 +174,19 @@ def _median(values: FloatArray) -> float:
     return float(0.5 * (low + high))
 
 
-def _sampson_terms(c: Correspondences, e: FloatArray) -> SampsonTerms:
-    """The ``SampsonTerms`` of the essential matrix ``e`` (denominator clamped to >= 1e-18)."""
+def _epipolar_terms(c: Correspondences, e: FloatArray) -> "tuple[FloatArray, FloatArray, FloatArray, FloatArray]":
+    """``E x1``, ``E^T x2``, ``x2^T E x1`` and the Sampson denominator of the essential matrix ``e`` (clamped to
+    >= 1e-18): ``SampsonTerms`` without the weights."""
     ex1 = e @ c.x1_t
     etx2 = e.T @ c.x2_t
     num = np.einsum("ij,ij->j", c.x2_t, ex1)
     s = np.maximum(ex1[0] ** 2 + ex1[1] ** 2 + etx2[0] ** 2 + etx2[1] ** 2, 1e-18)
+    return ex1, etx2, num, s
+
+
+def _sampson_terms(c: Correspondences, e: FloatArray) -> SampsonTerms:
+    """The ``SampsonTerms`` of the essential matrix ``e``."""
+    ex1, etx2, num, s = _epipolar_terms(c, e)
     return ex1, etx2, num, s, _noise_weights(c, ex1)
 
 

@@ -64,8 +64,6 @@ T265_NOISE_ROT = np.radians(0.05)
 
 PROFILES = ("euroc", "realsense")
 GROUND_TRUTH = ("vicon", "leica")
-COMPRESSION = CODECS
-"""Codecs of ``compressed`` images: ``jpeg``, ``png``."""
 JPEG_QUALITY = 95
 """OpenCV JPEG quality (0-100) of ``compressed="jpeg"`` images (compressed_image_transport's default is 80)."""
 IMAGE_TYPE = "sensor_msgs/msg/Image"
@@ -258,8 +256,8 @@ def _check(profile: str, ground_truth: str, compressed: Optional[str]) -> None:
         raise ValueError(f"unknown profile {profile!r}; expected one of {PROFILES}")
     if ground_truth not in GROUND_TRUTH:
         raise ValueError(f"unknown ground truth {ground_truth!r}; expected one of {GROUND_TRUTH}")
-    if compressed is not None and compressed not in COMPRESSION:
-        raise ValueError(f"unknown image compression {compressed!r}; expected None (raw Image) or one of {COMPRESSION}")
+    if compressed is not None and compressed not in CODECS:
+        raise ValueError(f"unknown image compression {compressed!r}; expected None (raw Image) or one of {CODECS}")
 
 
 def write_rosbag2(path: str | Path, spec: SequenceSpec, profile: str = "euroc", storage: str = "sqlite3",

@@ -7,7 +7,9 @@ import sys
 import time
 from pathlib import Path
 
-from .bags import COMPRESSION, GROUND_TRUTH, PROFILES, euroc_spec, realsense_spec, write_rosbag1, write_rosbag2
+from msg_adapters import CODECS
+
+from .bags import GROUND_TRUTH, PROFILES, euroc_spec, realsense_spec, write_rosbag1, write_rosbag2
 from .camera import CameraSpec, pinhole
 from .euroc import write_euroc
 from .preview import benchmark, write_montages
@@ -28,7 +30,7 @@ def _add_sequence_args(p: argparse.ArgumentParser, frames: int) -> None:
 
 
 def _add_compressed_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--compressed", choices=COMPRESSION,
+    p.add_argument("--compressed", choices=CODECS,
                    help="write the images as sensor_msgs/CompressedImage of this codec on <image topic>/compressed "
                         "(default: raw sensor_msgs/Image)")
 
