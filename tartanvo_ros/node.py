@@ -253,24 +253,23 @@ class TartanVONode(Node):
             self._stats.drop("stale")
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
-        """Take a CameraInfo; a changed one (new model, not the first) restarts pairing: frames prepared under the
-        old model are never paired with frames prepared under the new one."""
-        had_model = self._camera.has_camera_info
+        """Take a CameraInfo; a new model restarts pairing: frames prepared under the old model (an earlier
+        CameraInfo, or the fx/fy parameters before the first one) are never paired with frames prepared under it."""
+        replaces = self._camera.has_camera_info or self._camera.parameter_model_used
         try:
             rebuilt = self._camera.update_camera_info(msg)
         except (CameraInfoError, MessageFieldError) as exc:
             self._drop("bad_camera_info", f"CameraInfo rejected (the last valid one stays in use): {exc}")
             return
         if rebuilt:
-            if had_model:
-                with self._state_lock:  # after the model is replaced: see _admit_and_match
-                    self._camera_epoch += 1
-                    self._restart_pairing(self._generation)
+            with self._state_lock:  # after the model is replaced: see _admit_and_match
+                self._camera_epoch += 1
+                self._restart_pairing(self._generation)
             self._stats.camera_model_built()
             self.get_logger().info(
                 f"camera model from CameraInfo: {msg.width}x{msg.height}, distortion {msg.distortion_model or 'none'}, "
                 f"{'input treated as rectified' if self._camera.already_rectified else 'undistorted when needed'}"
-                + ("; pairing restarts" if had_model else "")
+                + ("; pairing restarts" if replaces else "")
             )
 
     def _watch_latched_camera_info(self) -> None:

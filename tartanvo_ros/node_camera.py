@@ -75,6 +75,11 @@ class CameraState:
     def has_camera_info(self) -> bool:
         return self._info_model is not None
 
+    @property
+    def parameter_model_used(self) -> bool:
+        """Frames were prepared with the fx/fy/cx/cy parameters (before any CameraInfo)."""
+        return self._param_model is not None
+
     def update_camera_info(self, msg: Any) -> bool:
         """Take a CameraInfo; True if the model was rebuilt (content changed). Raises ``CameraInfoError``.
 

@@ -221,8 +221,13 @@ class VOSession:
         return self._prev is not None
 
     def _prepare_geometry(self, k: Intrinsics, width: int, height: int) -> None:
+        """Crop/resize and intrinsics layer for this frame's size and ``k``; a change restarts pairing (no pair spans
+        two image sizes or two sets of intrinsics)."""
         if (k.width, k.height) != (width, height):
             raise InputError(f"image is {width}x{height} but the intrinsics are for {k.width}x{k.height}")
+        if self._prev is not None and self._layer_key is not None and self._layer_key != k:
+            LOG.info("camera intrinsics or image size changed (%s -> %s): pairing restarts", self._layer_key, k)
+            self._prev = None
         if self._transform_key != (width, height):
             self._transform = network_transform(width, height)
             self._transform_key = (width, height)

@@ -11,7 +11,10 @@ import pytest
 
 from node_harness import (
     DT_NS,
+    FX,
+    H,
     T0_NS,
+    W,
     Graph,
     camera_info_msg,
     compressed_image_msg,
@@ -150,6 +153,19 @@ def test_intrinsics_from_parameters_and_waiting_without_any(make_graph, frames):
     g2 = make_graph()
     run_frames(g2, frames[:3], with_info=False)
     assert g2.counter("no_intrinsics") == 3 and g2.odom_copy() == []
+
+
+def test_first_camera_info_after_parameter_intrinsics_restarts_pairing(make_graph, frames):
+    """Frames prepared with the fx/fy parameters are not paired with frames prepared under the first CameraInfo
+    (even one with the same intrinsics: its model is another one)."""
+    g = make_graph({"fx": FX, "fy": FX, "cx": W / 2.0, "cy": H / 2.0})
+    run_frames(g, frames[:3], with_info=False)
+    assert len(wait_odom(g, 2)) == 2
+    g.info_pub.publish(camera_info_msg(T0_NS))
+    wait_until(lambda: g.counter("camera_model_builds") == 1, 5.0, "the first CameraInfo")
+    run_frames(g, frames[3:5], start=3, received_before=3, with_info=False)
+    odom = wait_odom(g, 3)
+    assert [stamp_of(m) for m in odom] == [T0_NS + i * DT_NS for i in (1, 2, 4)]  # not pair (2, 3)
 
 
 def test_parameter_changes_are_validated(make_graph):

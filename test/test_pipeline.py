@@ -53,6 +53,21 @@ def test_backwards_and_repeated_stamps_are_rejected_without_losing_state(random_
     assert session.process(img, 200, K752) is not None
 
 
+def test_changed_intrinsics_or_image_size_restart_pairing(random_model):
+    """No pair spans two camera models: frames prepared with other intrinsics or another size start a new pair."""
+    import dataclasses
+
+    session = VOSession(random_model)
+    img = textured()
+    assert session.process(img, 0, K752) is None
+    assert session.process(np.roll(img, 2, axis=1), 50_000_000, K752) is not None
+    assert session.process(np.roll(img, 4, axis=1), 100_000_000, dataclasses.replace(K752, fx=400.0)) is None
+    assert session.process(np.roll(img, 6, axis=1), 150_000_000, dataclasses.replace(K752, fx=400.0)) is not None
+    k640 = Intrinsics(400.0, 400.0, 319.5, 239.5, 640, 480)
+    assert session.process(textured(shape=(480, 640)), 200_000_000, k640) is None
+    assert session.process(textured(1, shape=(480, 640)), 250_000_000, k640) is not None
+
+
 def test_size_mismatch_and_bad_image(random_model):
     session = VOSession(random_model)
     with pytest.raises(InputError, match="752x480"):

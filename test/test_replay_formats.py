@@ -265,3 +265,21 @@ def test_replay_benchmark_recording_plays_its_frames_back_and_forth(tmp_path):
     assert len(rows) == 10 and len(distinct) == 4
     assert [distinct.index(n) for n in names] == [0, 1, 2, 3, 2, 1, 0, 1, 2, 3]  # no jump from the last frame to the first
     assert all(b - a == 50_000_000 for a, b in zip(stamps, stamps[1:]))
+
+
+def test_replay_benchmark_host_reference_times_one_thread_and_restores_opencv_threads():
+    import cv2
+
+    from tartanvo_ros.replay.benchmark import dis_reference_ms
+
+    rng = np.random.default_rng(0)
+    first = cv2.GaussianBlur((rng.random((480, 752)) * 255).astype(np.uint8), (0, 0), 2.0)
+    second = np.ascontiguousarray(np.roll(first, 2, axis=1))
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(2)
+    try:
+        ms = dis_reference_ms(first, second, "ultrafast", calls=3)
+        assert cv2.getNumThreads() == 2
+    finally:
+        cv2.setNumThreads(before)
+    assert np.isfinite(ms) and ms > 0

@@ -152,6 +152,18 @@ def test_live_result_puts_the_origin_on_the_frame_the_node_processed():
     assert nothing.frames_tracked == 0 and nothing.dropped_frames == 2
 
 
+def test_live_result_gives_a_frame_that_was_not_sent_no_pose_even_when_its_stamp_has_odometry():
+    from tartanvo_ros.replay.live import _result
+
+    step = np.eye(4)
+    step[0, 3] = 1.0
+    result = _result([10, 20, 20, 30], {20: step, 30: step @ step}, 1.0, origin=0, not_sent={2})
+    np.testing.assert_array_equal(result.T_odom_base[[0, 1, 3]], [np.eye(4), step, step @ step])
+    assert np.isnan(result.T_odom_base[2]).all()
+    assert result.frames_rejected == 1 and result.dropped_frames == 0
+    result.camera_trajectory()  # one pose per stamp: no duplicate-stamp error
+
+
 def test_live_origin_is_the_first_frame_the_node_did_not_drop(recordings, random_checkpoint, offline_run, monkeypatch):
     """The node drops frame 0 (its image does not match the CameraInfo): frame 1 is the odom origin, as offline."""
     import dataclasses
@@ -173,3 +185,26 @@ def test_live_origin_is_the_first_frame_the_node_did_not_drop(recordings, random
     offline = read_tum(offline_run / "estimate_tum.txt")  # frames 0..9, origin frame 0
     np.testing.assert_array_equal(live.stamps_ns, offline.stamps_ns[1:])
     np.testing.assert_allclose(live.poses, se3_inverse(offline.poses[1]) @ offline.poses[1:], atol=1e-5)
+
+
+def test_live_does_not_send_a_repeated_stamp_and_matches_offline(recordings, random_checkpoint, monkeypatch):
+    """A frame repeating the previous stamp is rejected in both modes; the other frames get the same poses."""
+    import dataclasses
+
+    from tartanvo_ros.checkpoint import load_checkpoint
+    from tartanvo_ros.pipeline import PipelineConfig, VOSession
+    from tartanvo_ros.replay.live import LiveConfig, run_live
+    from tartanvo_ros.replay.offline import PipelineMotion, run_offline
+    from tartanvo_ros.replay.recording import BagRecording
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("ROS_DOMAIN_ID", "94")
+    with BagRecording(recordings["mcap"]) as bag:
+        frames = list(bag.frames("/cam0/image_raw", "/cam0/camera_info", False))[:8]
+    frames[4] = dataclasses.replace(frames[4], stamp_ns=frames[3].stamp_ns)
+    offline = run_offline(iter(frames), PipelineMotion(VOSession(load_checkpoint(random_checkpoint), PipelineConfig())))
+    live = run_live(iter(frames), LiveConfig(checkpoint=random_checkpoint))
+    assert offline.frames_rejected == live.frames_rejected == 1 and live.dropped_frames == 0
+    assert np.isnan(live.T_odom_base[4]).all() and live.frames_tracked == 7
+    np.testing.assert_allclose(live.T_odom_base[[0, 1, 2, 3, 5, 6, 7]], offline.T_odom_base[[0, 1, 2, 3, 5, 6, 7]], atol=1e-5)
+    np.testing.assert_array_equal(live.camera_trajectory().stamps_ns, offline.camera_trajectory().stamps_ns)

@@ -142,3 +142,15 @@ def test_transformed_kernels_follow_weights_loaded_in_inference_mode():
     with torch.inference_mode():
         direct = net.decode(net.encode(im1), net.encode(im2))
     assert _rel(fast, direct) < 1e-4
+
+
+def test_default_decoder_can_be_trained_through():
+    """With gradients on, ``decode`` of a default (``fast=True``) network runs the plain port: backward works."""
+    net = _random_net(6).train()
+    gen = torch.Generator().manual_seed(7)
+    im1 = torch.rand(1, 3, 64, 128, generator=gen)
+    im2 = torch.roll(im1, shifts=(1, 2), dims=(2, 3))
+    assert net.fast
+    net.decode(net.encode(im1), net.encode(im2)).square().mean().backward()
+    grad = net.conv2_0[0].weight.grad
+    assert grad is not None and torch.isfinite(grad).all() and grad.abs().sum() > 0

@@ -12,8 +12,8 @@ channel slice of and writes its output into, so nothing is concatenated; LeakyRe
 2-channel flow/feature predictors as single matrix products, see ``fastops``). For fp32 inference on the
 CPU (gradients off, no autocast) the dense blocks of levels 2-3 and the context network, ~90 % of the
 FLOPs, run as Winograd F(4x4, 3x3) convolutions in channels-last buffers (``winograd``): 4x fewer
-multiplications, ~1e-5 relative rounding error. Gradients flow through both implementations (with the
-direct convolutions), but training should use the plain one.
+multiplications, ~1e-5 relative rounding error. With gradients enabled ``decode`` always runs the plain port (the
+optimised one writes into buffers that autograd has saved for the backward pass).
 
 Output: flow at 1/4 of the input resolution, in the network's normalised units (pixels of the
 full-resolution input divided by ``FLOW_NORM``).
@@ -164,8 +164,11 @@ class PWCDCNet(DerivedWeights):
         return x
 
     def decode(self, pyr1: Pyramid, pyr2: Pyramid) -> torch.Tensor:
-        """Flow (B, 2, H/4, W/4) from image 1 to image 2, normalised by ``FLOW_NORM``."""
-        return self._decode_fast(pyr1, pyr2) if self.fast else self._decode_plain(pyr1, pyr2)
+        """Flow (B, 2, H/4, W/4) from image 1 to image 2, normalised by ``FLOW_NORM`` (the plain port when gradients
+        are enabled, whatever ``fast`` says)."""
+        if self.fast and not torch.is_grad_enabled():
+            return self._decode_fast(pyr1, pyr2)
+        return self._decode_plain(pyr1, pyr2)
 
     def _decode_plain(self, pyr1: Pyramid, pyr2: Pyramid) -> torch.Tensor:
         corr = self.leakyRELU(self.correlation_fn(pyr1[5], pyr2[5]))

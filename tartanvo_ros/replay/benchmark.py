@@ -10,7 +10,10 @@ ASL folder of ``frames`` images (rendering all 600 would take as long as replayi
 - ``replay_loop_s``: the offline loop through the pipeline (``runtime_s`` of ``metrics.json``), and ``replay_cpu_s``,
   the CPU time the process used meanwhile (all threads: ``replay_cpu_s / replay_loop_s`` is the number of cores kept
   busy; on this shared VM the CPU time of the same work drifts with the host's load);
-- ``replay_total_s``: the whole ``replay()`` call: opening, model load excluded, loop, results written.
+- ``replay_total_s``: the whole ``replay()`` call: opening, model load excluded, loop, results written;
+- ``dis_reference_ms``: the host's speed just before and just after the replay, as one DIS flow of the run's preset
+  on one thread (median of ``REFERENCE_CALLS`` on the recording's first pair at 640x448). The shared VM's speed
+  drifts by up to 2x; the replay time scales with it, so a run is judged together with this number.
 
 Without ``--checkpoint`` the bundled model is used if installed, else a random-weight model of the
 bundled architecture (DIS matcher, quarter-width pose network): timing does not depend on weight values.
@@ -19,6 +22,7 @@ Prints one JSON object.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -64,6 +68,33 @@ def _model(checkpoint: Optional[Path], dis_preset: Optional[str]) -> tuple[Any, 
     return model.eval(), "random weights, DIS matcher, pose_width 0.25 (bundled model not installed)"
 
 
+REFERENCE_CALLS = 15
+"""DIS flows timed for one ``dis_reference_ms`` value."""
+
+
+def dis_reference_ms(first: np.ndarray, second: np.ndarray, preset: str, calls: int = REFERENCE_CALLS) -> float:
+    """Median ms of one single-threaded DIS flow (``preset``) between two frames at the network's 640x448."""
+    import cv2
+
+    from tartanvo_ros.network.matching import create_dis
+    from tartanvo_ros.preprocess import apply_transform, network_transform
+
+    transform = network_transform(first.shape[1], first.shape[0])
+    a, b = (apply_transform(image, transform) for image in (first, second))
+    dis = create_dis(preset)
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        times = []
+        for _ in range(calls):
+            start = time.perf_counter()
+            dis.calc(a, b, None)
+            times.append(time.perf_counter() - start)
+    finally:
+        cv2.setNumThreads(threads)
+    return 1e3 * float(np.median(times))
+
+
 class _NoMotion:
     """A motion source that does nothing (times reading and rectification alone)."""
 
@@ -83,7 +114,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
         use_recommended_opencv_threads,
     )
     from tartanvo_ros.replay.harness import offline_runner, replay
-    from tartanvo_ros.replay.offline import PipelineMotion, run_offline
+    from tartanvo_ros.replay.offline import PipelineMotion, rectified_input, run_offline
     from tartanvo_ros.replay.recording import EuRoCRecording
     from tartanvo_ros.runtime import keep_freed_memory
 
@@ -93,7 +124,10 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
             start = time.perf_counter()
             run_offline(recording.frames(), _NoMotion())
             read_rectify_s = time.perf_counter() - start
+            pair = [rectified_input(frame)[0] for frame in itertools.islice(recording.frames(), 2)]
         model, model_desc = _model(checkpoint, dis_preset)
+        reference_preset = model.metadata.dis_preset if model.metadata.matcher == "dis" else "balanced"
+        reference_before = dis_reference_ms(pair[0], pair[1], reference_preset)
         threads = threads or recommended_torch_threads(model)
         torch.set_num_threads(threads)
         opencv_threads = use_recommended_opencv_threads(model)  # as tartanvo-replay does
@@ -102,6 +136,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
         start, cpu_start = time.perf_counter(), time.process_time()
         metrics = replay(folder, Path(tmp) / "out", runner)
         total_s, cpu_s = time.perf_counter() - start, time.process_time() - cpu_start
+        reference_after = dis_reference_ms(pair[0], pair[1], reference_preset)
     return {
         "frames": frames,
         "resolution": "752x480 (EuRoC cam0, plumb_bob, rectified per frame)",
@@ -117,6 +152,8 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
         "replay_cpu_s": round(cpu_s, 2),
         "fps": round(frames / float(metrics["runtime_s"]), 1),
         "target_s": 15.0,
+        "dis_reference_preset": reference_preset,
+        "dis_reference_ms": [round(reference_before, 1), round(reference_after, 1)],
     }
 
 

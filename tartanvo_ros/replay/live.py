@@ -12,6 +12,9 @@ The harness publishes the frames it would feed offline (rectified ``mono8`` or `
 - ``rate > 0``: images at the recording's time stamps scaled by ``rate`` (1 = real time); frames the node
   cannot keep up with are dropped by it (load shedding) and reported.
 
+A frame whose stamp is not after the last one sent is not sent and has no pose (rejected, as the offline session
+rejects it): odometry is matched to frames by stamp.
+
 Discovery is awaited by matching counts, not sleeps; the caller's ``ROS_DOMAIN_ID`` and
 ``ROS_AUTOMATIC_DISCOVERY_RANGE`` are inherited by the node.
 """
@@ -23,7 +26,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
@@ -196,9 +199,19 @@ def run_live(
         # rate pacing counts from it.
         origin: Optional[int] = None
         pace_from = (start, 0)
+        # Frames not after the last one sent are not sent (the offline session rejects them too); odometry is keyed
+        # by stamp, so a repeated stamp would take another frame's pose.
+        not_sent: set[int] = set()
+        last_sent: Optional[int] = None
         for frame in frames:
             if max_frames is not None and len(stamps) >= max_frames:
                 break
+            if last_sent is not None and frame.stamp_ns <= last_sent:
+                not_sent.add(len(stamps))
+                stamps.append(frame.stamp_ns)
+                if progress is not None:
+                    progress(len(stamps))
+                continue
             pixels, _ = rectified_input(frame)
             stamp = ns_to_time(frame.stamp_ns, Time)
             if first_stamp is None:
@@ -215,6 +228,7 @@ def run_live(
             encoding = "mono8" if pixels.ndim == 2 else "bgr8"
             image_pub.publish(numpy_to_image(pixels, encoding, Image, stamp_ns=frame.stamp_ns, frame_id="camera_optical_frame"))
             stamps.append(frame.stamp_ns)
+            last_sent = frame.stamp_ns
             if config.rate <= 0 or origin is None:
                 _wait(recorder, lambda s=frame.stamp_ns, h=handled_before: s in recorder.odom or recorder.handled() > h,
                       config.frame_timeout_s, process, f"waiting for the node to handle frame {len(stamps)}", log)
@@ -225,10 +239,10 @@ def run_live(
                         pace_from = (time.perf_counter(), frame.stamp_ns)
             if progress is not None:
                 progress(len(stamps))
-        if not stamps:
+        if last_sent is None:
             raise NoFramesError("the recording yielded no usable image frame")
-        _wait(recorder, lambda: stamps[-1] in recorder.odom or recorder.handled() >= len(stamps), config.frame_timeout_s,
-              process, "waiting for the last frame", log)
+        _wait(recorder, lambda: last_sent in recorder.odom or recorder.handled() >= len(stamps) - len(not_sent),
+              config.frame_timeout_s, process, "waiting for the last frame", log)
         runtime = time.perf_counter() - start
     finally:
         if process is not None and process.poll() is None:
@@ -242,18 +256,25 @@ def run_live(
         executor.shutdown()
         rclpy.try_shutdown(context=context)
         log.unlink(missing_ok=True)
-    return _result(stamps, recorder.odom, runtime, origin)
+    return _result(stamps, recorder.odom, runtime, origin, not_sent)
 
 
-def _result(stamps: list[int], odom: dict[int, FloatArray], runtime_s: float, origin: Optional[int]) -> RunResult:
-    """RunResult of the recorded odometry: ``stamps[origin]`` is the identity (None: the node processed no frame),
-    frames without odometry are NaN and count as dropped."""
+def _result(
+    stamps: list[int], odom: dict[int, FloatArray], runtime_s: float, origin: Optional[int], not_sent: Collection[int] = ()
+) -> RunResult:
+    """RunResult of the recorded odometry: ``stamps[origin]`` is the identity (None: the node processed no frame);
+    the frames at indices ``not_sent`` (stamp not after the previous frame's) are NaN and count as rejected, the
+    others without odometry are NaN and count as dropped."""
     poses = np.full((len(stamps), 4, 4), np.nan)
+    dropped = 0
     for i, stamp in enumerate(stamps):
         if i == origin:
             poses[i] = np.eye(4)
+        elif i in not_sent:
+            continue
         elif stamp in odom:
             poses[i] = odom[stamp]
-    dropped = sum(1 for i, s in enumerate(stamps) if i != origin and s not in odom)
+        else:
+            dropped += 1
     T_base_cam = transform_from_camera_to_base(DEFAULT_CAMERA_TO_BASE)
-    return RunResult(np.asarray(stamps, dtype=np.int64), poses, T_base_cam, 0, runtime_s, dropped)
+    return RunResult(np.asarray(stamps, dtype=np.int64), poses, T_base_cam, len(not_sent), runtime_s, dropped)
