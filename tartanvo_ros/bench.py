@@ -54,6 +54,7 @@ import numpy as np
 import torch
 
 from .checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
+from .device import resolve_device
 from .network import VONet, correlation, correlation_reference
 from .network.pwcnet import FLOW_NORM
 from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads, use_recommended_opencv_threads
@@ -221,7 +222,7 @@ def _setup_process(name: str, threads: int) -> None:
 def _lockstep_worker(name: str, repeats: int, device_name: str, threads: int, conn: Any) -> None:
     """One side of ``official-lockstep``: set up ``name``, warm up, then time pair ``i`` each time the parent sends it."""
     _setup_process(name, threads)
-    device = torch.device(device_name)
+    device = resolve_device(device_name)
     with torch.inference_mode():
         step, flops, _ = _official_step(name, repeats, device)
         step(0)
@@ -284,7 +285,7 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
     ``threads`` 0: all cores for the published architecture, ``recommended_torch_threads`` for the default pipeline.
     """
     _setup_process(name, threads)
-    device = torch.device(device_name)
+    device = resolve_device(device_name)
     result: Dict[str, Any] = {"case": name, "device": device_name, "threads": torch.get_num_threads()}
     with torch.inference_mode():
         if name.startswith("official") or name in ("matching-only", "pose-only"):

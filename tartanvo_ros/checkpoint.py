@@ -23,6 +23,7 @@ from typing import Any, Dict, Mapping, Optional, Union
 import torch
 import torch.nn as nn
 
+from .device import resolve_device
 from .errors import CheckpointError
 from .network import FLOW_NORM, POSE_STD, DISMatcher, VONet
 from .network.matching import DIS_PRESETS
@@ -167,6 +168,7 @@ def load_checkpoint(
     requires PWC-Net weights in the file. ``dis_preset`` overrides the DIS preset of the file's metadata
     (a DIS matcher only). The model carries its ``ModelMetadata`` as ``model.metadata``.
     """
+    device = resolve_device(device)
     meta, state = read_checkpoint(path)
     try:
         model = build_model(meta)

@@ -42,6 +42,7 @@ from msg_adapters.errors import CameraInfoError, MessageFieldError, TimeRangeErr
 
 from .background import run_ahead
 from .checkpoint import default_checkpoint_path, load_checkpoint
+from .device import DeviceError, resolve_device
 from .errors import InputError, TartanVOError
 from .geometry import body_twist_from_step, make_transform, matrix_from_quat_xyzw
 from .node_camera import CameraState, FrameRejected
@@ -108,8 +109,10 @@ def descriptor_for(spec: ParamSpec) -> ParameterDescriptor:
 
 def load_model(config: NodeConfig) -> Any:
     """The VO model on the configured device; raises ``StartupError`` (never runs with random weights)."""
-    if config.device.startswith("cuda") and not torch.cuda.is_available():
-        raise StartupError(f"device={config.device!r} requested but torch {torch.__version__} sees no CUDA device; use device:=cpu")
+    try:
+        resolve_device(config.device)
+    except DeviceError as exc:
+        raise StartupError(f"{exc} (parameter device)") from exc
     path = config.checkpoint or str(default_checkpoint_path())
     if not config.checkpoint and not default_checkpoint_path().exists():
         raise StartupError(f"the bundled default model is missing: {path}; pass -p checkpoint:=<file>")

@@ -24,6 +24,7 @@ import numpy.typing as npt
 import torch
 
 from .background import run_ahead
+from .device import resolve_device
 from .errors import InputError
 from .geometry import R_BASE_OPTICAL, R_TARTAN_OPTICAL, change_basis, make_transform, matrix_from_rotvec, se3_inverse
 from .network import DISMatcher, VONet
@@ -197,7 +198,7 @@ class VOSession:
 
     def __init__(self, model: VONet, config: Optional[PipelineConfig] = None) -> None:
         self.config = config or PipelineConfig()
-        self.device = torch.device(self.config.device)
+        self.device = resolve_device(self.config.device)
         self.model = model.to(self.device).eval()
         meta = getattr(model, "metadata", None)
         self.pose_std: "tuple[float, ...]" = tuple(meta.pose_std) if meta is not None else (0.13,) * 3 + (0.013,) * 3

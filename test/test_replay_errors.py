@@ -463,3 +463,25 @@ def test_batch_goes_on_after_a_folder_it_must_not_replace(recordings, random_che
     assert json.loads((out / "euroc" / "metrics.json").read_text())["frames_total"] == 4
     row = next(line for line in (out / "comparison.md").read_text().splitlines() if line.startswith("| rand |"))
     assert "refusing to replace" in row, row
+
+
+def test_staged_results_folder_follows_the_umask_and_a_failed_write_keeps_the_previous_results(tmp_path):
+    import os
+
+    from tartanvo_ros.replay.errors import OutputError
+    from tartanvo_ros.replay.results import staged_dir
+
+    out = tmp_path / "out"
+    old_mask = os.umask(0o022)
+    try:
+        with staged_dir(out) as stage:
+            (stage / "metrics.json").write_text("{}")
+    finally:
+        os.umask(old_mask)
+    assert out.stat().st_mode & 0o777 == 0o755  # not mkdtemp's 0700
+    with pytest.raises(OutputError, match="cannot write the results"):
+        with staged_dir(out) as stage:
+            (stage / "metrics.json").write_text('{"new": 1}')
+            raise OSError(28, "No space left on device")
+    assert (out / "metrics.json").read_text() == "{}"
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no stage left behind

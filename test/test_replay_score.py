@@ -224,3 +224,33 @@ def test_ground_truth_with_zero_header_stamps_falls_back_to_log_times(recordings
     np.testing.assert_array_equal(got.stamps_ns, expected.stamps_ns)
     np.testing.assert_allclose(got.poses, expected.poses, atol=1e-12)
     assert image_span_ns(zeroed) == image_span_ns(recordings["mcap"])
+
+
+def test_node_odometry_is_scored_as_camera_poses_with_est_offset(tmp_path, capsys):
+    """``/tartanvo/odom`` holds base_link poses: with the node's camera_to_base as --est-offset a perfect run scores
+    RPE 0; without it the scorer warns (the rotated frame gives a wrong RPE that the alignment cannot absorb)."""
+    from replay_support import camera_oracle
+    from tartanvo_ros.replay.cli import NODE_DEFAULT_EST_OFFSET
+    from tartanvo_ros.replay.harness import offline_runner, replay
+
+    spec = small_euroc_spec(n_frames=30)
+    rec = write_recording("euroc_folder", tmp_path, spec)
+    assert replay(rec, tmp_path / "run", offline_runner(camera_oracle(spec)))["rpe_rot_rmse_deg"] < 1e-6
+    common = ["score", str(tmp_path / "run" / "bag"), "--est-topic", "/tartanvo/odom", "--gt", str(rec), "--names", "odom",
+              "--min-poses", "3"]
+    assert main([*common, "--out", str(tmp_path / "raw")]) == 0
+    assert "holds poses of frame 'base_link', not of the camera" in capsys.readouterr().err
+    assert _metrics(tmp_path / "raw" / "euroc" / "odom")["rpe_rot_rmse_deg"] > 0.1
+    offset = [str(v) for v in NODE_DEFAULT_EST_OFFSET]
+    assert main([*common, "--out", str(tmp_path / "cam"), "--est-offset", *offset]) == 0
+    assert "warning" not in capsys.readouterr().err
+    metrics = _metrics(tmp_path / "cam" / "euroc" / "odom")
+    assert metrics["rpe_rot_rmse_deg"] < 1e-6 and metrics["rpe_trans_rmse_m"] < 1e-6 and metrics["ate_se3_rmse_m"] < 1e-6
+
+
+def test_est_offset_is_validated(tmp_path, capsys):
+    gt = tmp_path / "gt.tum"
+    write_tum(gt, _smooth_trajectory())
+    assert main(["score", str(gt), "--gt", str(gt), "--out", str(tmp_path / "o"), "--est-offset", "0", "0", "0", "0", "0",
+                 "0", "0"]) != 0
+    assert "--est-offset quaternion" in capsys.readouterr().err

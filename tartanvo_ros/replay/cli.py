@@ -21,7 +21,9 @@ from pathlib import Path
 from typing import Any, Optional
 
 from tartanvo_ros.errors import TartanVOError
+from tartanvo_ros.geometry import quat_xyzw_from_matrix
 from tartanvo_ros.network.matching import DIS_PRESETS
+from tartanvo_ros.node_params import DEFAULT_CAMERA_TO_BASE, transform_from_camera_to_base
 from tartanvo_ros.pipeline import MOTION_SOURCES, PRECISIONS, PipelineConfig
 from tartanvo_ros.evaluation.report import MIN_POSES, Result
 from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
@@ -37,10 +39,15 @@ from tartanvo_ros.replay.harness import (
 )
 from tartanvo_ros.replay.results import staged_dir, write_failure
 from tartanvo_ros.replay.scoring import ASSOCIATION_MODES, AssociationConfig
-from tartanvo_ros.replay.trajectories import parse_offset, read_trajectory_file
+from tartanvo_ros.replay.trajectories import apply_offset, parse_offset, read_trajectory_file
 
 PROG = "tartanvo-replay"
 CHECKPOINT_EXIT_CODE = 12
+_T_BASE_CAM_NODE = transform_from_camera_to_base(DEFAULT_CAMERA_TO_BASE)
+NODE_DEFAULT_EST_OFFSET: tuple[float, ...] = tuple(
+    round(float(v), 6) + 0.0 for v in (*_T_BASE_CAM_NODE[:3, 3], *quat_xyzw_from_matrix(_T_BASE_CAM_NODE[:3, :3]))
+)
+"""``tartanvo_node``'s default ``camera_to_base`` as ``--est-offset`` values (x y z qx qy qz qw)."""
 
 
 class ProgressBar:
@@ -166,6 +173,10 @@ def score_parser() -> argparse.ArgumentParser:
     p.add_argument("--times", type=Path, help="times file of KITTI estimates")
     p.add_argument("--rate-hz", type=float, help="frame rate of KITTI estimates without times file")
     p.add_argument("--est-topic", help="pose topic of bag estimates (default: the only pose topic)")
+    p.add_argument("--est-offset", type=float, nargs=7, metavar=("X", "Y", "Z", "QX", "QY", "QZ", "QW"),
+                   help="camera pose in the estimates' body frame (T_B_C; m, quat_xyzw): T_W_C = T_W_B T_B_C; for "
+                        "tartanvo_node's /tartanvo/odom (base_link poses) its camera_to_base, by default "
+                        + " ".join(f"{v:g}" for v in NODE_DEFAULT_EST_OFFSET))
     _gt_args(p, required=True)
     _association_args(p)
     return p
@@ -321,10 +332,19 @@ def run_score(args: argparse.Namespace) -> int:
     options = _gt_options(args)
     gt = load_ground_truth(args.gt, args.gt_topic, options)
     recording = check_name(args.recording or (args.gt.stem if args.gt.is_file() else args.gt.name), "recording")
-    estimates = [
-        (check_name(name, "system"), read_trajectory_file(path, topic=args.est_topic, times=args.times, rate_hz=args.rate_hz))
-        for name, path in zip(names, args.estimates)
-    ]
+    est_offset = parse_offset(args.est_offset, "--est-offset") if args.est_offset else None
+    estimates = []
+    for name, path in zip(names, args.estimates):
+        series = read_trajectory_file(path, topic=args.est_topic, times=args.times, rate_hz=args.rate_hz)
+        if est_offset is not None:
+            series = apply_offset(series, est_offset, "--est-offset")
+        elif series.is_body_frame:
+            sys.stderr.write(
+                f"{PROG}: warning: {series.source} holds poses of frame '{series.child_frame_id}', not of the camera: "
+                "the ground truth is camera poses, so RPE is wrong unless --est-offset gives the camera's pose in it "
+                f"(tartanvo_node's default camera_to_base: --est-offset {' '.join(f'{v:g}' for v in NODE_DEFAULT_EST_OFFSET)})\n"
+            )
+        estimates.append((check_name(name, "system"), series))
     span = image_span_ns(args.gt)  # read before the results folder is made: a corrupt recording leaves nothing
     args.out.mkdir(parents=True, exist_ok=True)
     results = score_recording(args.out, recording, estimates, gt, association=_association(args), recording_span_ns=span)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import secrets
 import shutil
 import tempfile
 from collections.abc import Iterator, Mapping
@@ -66,21 +67,38 @@ def staged_dir(out: Path) -> Iterator[Path]:
     check_replaceable(out)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+        stage = out.parent / f".{out.name}.tmp-{secrets.token_hex(8)}"
+        stage.mkdir()  # not mkdtemp (0700): the umask applies, as to any folder the user makes
     except OSError as exc:
         raise OutputError(f"cannot create the results folder next to {out}: {exc}") from None
     try:
-        yield stage
-        if out.exists():
-            old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-            os.replace(out, old / "previous")
-            os.replace(stage, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(stage, out)
+        try:
+            yield stage
+        except OSError as exc:  # disk full, permissions: the stage goes, the previous results stay
+            raise OutputError(f"cannot write the results for {out}: {exc}") from exc
+        _replace(stage, out)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
+
+
+def _replace(stage: Path, out: Path) -> None:
+    """Rename ``stage`` to ``out``; an existing ``out`` is moved aside first and restored if the rename fails."""
+    try:
+        if not out.exists():
+            os.replace(stage, out)
+            return
+        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+        os.replace(out, old / "previous")
+        try:
+            os.replace(stage, out)
+        except OSError:
+            os.replace(old / "previous", out)
+            shutil.rmtree(old, ignore_errors=True)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    except OSError as exc:
+        raise OutputError(f"cannot move the results into {out}: {exc}") from exc
 
 
 def _base_poses(camera_poses: FloatArray, T_base_cam: FloatArray) -> FloatArray:

@@ -7,7 +7,8 @@ Supported message types (ROS 2 names; ROS 1 bags are mapped to them by rosbags):
 Files: TUM (8 columns), KITTI (12 columns, with a times file or a frame rate) and the EuRoC ground-truth csv.
 
 A rigid offset ``T_G_C`` (camera in the tracked body's frame) turns body poses into camera poses:
-``T_W_C = T_W_G @ T_G_C`` (EuRoC: ``T_BS`` of ``cam0/sensor.yaml``; T265 / Vicon: ``--gt-offset``).
+``T_W_C = T_W_G @ T_G_C`` (EuRoC: ``T_BS`` of ``cam0/sensor.yaml``; T265 / Vicon: ``--gt-offset``). Estimates in a
+body frame (``tartanvo_node``'s ``/tartanvo/odom`` is ``base_link``) take the same kind of offset (``--est-offset``).
 """
 from __future__ import annotations
 
@@ -45,27 +46,32 @@ class PoseSeries:
     trajectory: Trajectory
     source: str
     position_only: bool = False
+    child_frame_id: Optional[str] = None
+    """The frame whose poses these are, where the messages name it (``Odometry``, ``TransformStamped``)."""
+
+    @property
+    def is_body_frame(self) -> bool:
+        """The messages name a child frame that is not a camera optical frame (REP-103 ``*_optical_frame``)."""
+        return bool(self.child_frame_id) and "optical" not in str(self.child_frame_id)
 
 
-def parse_offset(values: Sequence[float]) -> FloatArray:
+def parse_offset(values: Sequence[float], option: str = "--gt-offset") -> FloatArray:
     """``T_G_C`` (4x4) from ``[x, y, z, qx, qy, qz, qw]`` (metres, ``quat_xyzw``, normalised)."""
     v = np.asarray(values, dtype=np.float64)
     if v.shape != (7,) or not np.all(np.isfinite(v)):
-        raise GroundTruthError(f"--gt-offset needs 7 finite numbers x y z qx qy qz qw, got {list(values)}")
+        raise GroundTruthError(f"{option} needs 7 finite numbers x y z qx qy qz qw, got {list(values)}")
     norm = float(np.linalg.norm(v[3:]))
     if norm < 1e-6:
-        raise GroundTruthError(f"--gt-offset quaternion {v[3:].tolist()} has zero norm")
+        raise GroundTruthError(f"{option} quaternion {v[3:].tolist()} has zero norm")
     return make_transform(matrix_from_quat_xyzw(v[3:] / norm), v[:3])
 
 
-def apply_offset(series: PoseSeries, T_G_C: FloatArray) -> PoseSeries:
+def apply_offset(series: PoseSeries, T_G_C: FloatArray, option: str = "--gt-offset") -> PoseSeries:
     """Camera poses ``T_W_G @ T_G_C``; a position-only series accepts only the identity offset."""
     if np.allclose(T_G_C, np.eye(4)):
         return series
     if series.position_only:
-        raise GroundTruthError(
-            f"{series.source} has positions only: a rigid offset needs the body's orientation; drop --gt-offset"
-        )
+        raise GroundTruthError(f"{series.source} has positions only: a rigid offset needs the body's orientation; drop {option}")
     poses = series.trajectory.poses @ T_G_C
     return PoseSeries(Trajectory(series.trajectory.stamps_ns, poses), series.source + " @ T_G_C offset", False)
 
@@ -102,6 +108,7 @@ def series_from_bag_topic(bag: BagRecording, topic: str, msgtype: str) -> PoseSe
     """
     stamps: list[int] = []
     poses: list[FloatArray] = []
+    child_frame: Optional[str] = None
     for _, bag_ns, msg in bag.messages([topic]):
         try:
             stamp = message_stamp_ns(msg, bag_ns)
@@ -112,13 +119,15 @@ def series_from_bag_topic(bag: BagRecording, topic: str, msgtype: str) -> PoseSe
         if np.all(np.isfinite(pose)):
             stamps.append(stamp)
             poses.append(pose)
+            if child_frame is None:
+                child_frame = str(getattr(msg, "child_frame_id", "")) or None
     if not stamps:
         raise GroundTruthError(f"{bag.path}: topic {topic} holds no usable pose")
     order = np.argsort(np.asarray(stamps, dtype=np.int64), kind="stable")
     sorted_stamps = np.asarray(stamps, dtype=np.int64)[order]
     keep = np.concatenate(([True], np.diff(sorted_stamps) > 0))
     trajectory = Trajectory(sorted_stamps[keep], np.asarray(poses)[order][keep])
-    return PoseSeries(trajectory, f"{bag.path.name}:{topic}", msgtype in POSITION_TYPES)
+    return PoseSeries(trajectory, f"{bag.path.name}:{topic}", msgtype in POSITION_TYPES, child_frame)
 
 
 def bag_trajectory_topic(bag: BagRecording, override: Optional[str], candidates: Sequence[str], what: str) -> tuple[str, str]:
