@@ -272,6 +272,8 @@ def _distortion(msg: object) -> tuple[str, FloatArray]:
     if expected is None:
         supported = ", ".join([*DISTORTION_COEFFICIENTS, "none"])
         raise CameraInfoError(f"unknown CameraInfo.distortion_model {model!r}; supported: {supported}")
+    if d.size == 0:  # a known model with no coefficients: no distortion, as image_geometry reads an empty D
+        return "none", np.zeros(0)
     if d.size not in expected:
         sizes = " or ".join(str(n) for n in expected)
         raise CameraInfoError(f"distortion_model {model!r} needs {sizes} coefficients in d, got {d.size}")

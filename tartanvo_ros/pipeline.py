@@ -437,6 +437,10 @@ def pipelined(
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+ORTHONORMAL_TOLERANCE = 1e-9
+"""``TrajectoryIntegrator`` projects the chained rotation back onto SO(3) once ``R^T R`` is off by more than this."""
+
+
 @dataclass
 class TrajectoryIntegrator:
     """Chains relative camera motions into ``T_odom_base`` (REP-105 odom frame, REP-103 body frame).
@@ -456,6 +460,10 @@ class TrajectoryIntegrator:
         scaled[:3, 3] *= scale_m
         delta = self.T_base_cam @ scaled @ se3_inverse(self.T_base_cam)
         self.T_odom_base = self.T_odom_base @ delta
+        rotation = self.T_odom_base[:3, :3]
+        if np.abs(rotation.T @ rotation - np.eye(3)).max() > ORTHONORMAL_TOLERANCE:  # rounding over many steps
+            u, _, vt = np.linalg.svd(rotation)
+            self.T_odom_base[:3, :3] = u @ vt
         return self.T_odom_base.copy(), delta
 
     def reset(self) -> None:

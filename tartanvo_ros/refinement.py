@@ -286,17 +286,15 @@ def refine_motion(
 
     Starts from ``T_init`` (the network's motion) and from each of ``extra_starts`` (e.g. the
     essential-matrix solution, which escapes the rotation/translation ambiguity the network can fall
-    into) and keeps the result with the lowest robust cost. Returns ``T_init`` unchanged when its
-    translation is zero or there are fewer than 8 correspondences.
+    into) and keeps the result with the lowest robust cost; a start with a zero translation is skipped. Returns
+    ``T_init`` unchanged when no start has a translation or there are fewer than 8 correspondences.
     """
-    t0 = T_init[:3, 3]
-    if np.linalg.norm(t0) < 1e-9 or len(c.x1) < 8:
+    moving = [start for start in (T_init, *extra_starts) if np.linalg.norm(start[:3, 3]) >= 1e-9]
+    if not moving or len(c.x1) < 8:
         return T_init.copy(), float(np.median(np.abs(sampson_distances(c, T_init)))) if len(c.x1) else float("nan")
     best: Optional[Tuple[FloatArray, FloatArray]] = None
-    for start in (T_init, *extra_starts):
+    for start in moving:
         t = start[:3, 3]
-        if np.linalg.norm(t) < 1e-9:
-            continue
         T, residual = _gauss_newton(c, make_transform(start[:3, :3], t / np.linalg.norm(t)), iterations)
         if best is None or _robust_cost(residual) < _robust_cost(best[1]):
             best = (T, residual)

@@ -299,6 +299,13 @@ def test_camera_info_errors(flavor: str, fields: dict[str, Any], match: str) -> 
         CameraModel.from_camera_info(camera_info(flavor, **fields))
 
 
+@pytest.mark.parametrize("distortion_model", ["plumb_bob", "rational_polynomial", "equidistant"])
+def test_known_distortion_model_with_empty_d_is_no_distortion(flavor: str, distortion_model: str) -> None:
+    """Drivers that publish ``plumb_bob`` with an empty D mean no distortion (image_geometry reads it so)."""
+    model = CameraModel.from_camera_info(camera_info(flavor, distortion_model=distortion_model, d=[]))
+    assert model.distortion_model == "none" and model.D.size == 0 and not model.is_distorted
+
+
 def test_wrong_length_k_and_missing_fields() -> None:
     base = {name: getattr(camera_info("rosbags"), name) for name in ("width", "height", "distortion_model", "d", "r", "p", "binning_x", "binning_y", "roi")}
     with pytest.raises(MsgAdapterError, match="'k' must have 9 elements, got 4"):

@@ -343,3 +343,18 @@ def test_a_pair_carries_the_flow_covariance_of_its_previous_frame(random_model, 
     np.testing.assert_array_equal(pending.prev_gray, prev_gray)
     np.testing.assert_array_equal(pair.prev_flow_cov, flow_covariance(prev_gray, (112, 160)))
     assert not np.array_equal(pair.prev_flow_cov, flow_covariance(pending.gray, (112, 160)))
+
+
+def test_integrator_keeps_the_chained_rotation_orthonormal():
+    """Thousands of steps with slightly non-orthonormal rotations (rounding) still give a rotation in SO(3)."""
+    from tartanvo_ros.geometry import make_transform, matrix_from_rotvec
+    from tartanvo_ros.pipeline import TrajectoryIntegrator
+
+    step = make_transform(matrix_from_rotvec([0.01, -0.02, 0.03]), [0.0, 0.0, 1.0])
+    step[:3, :3] *= 1.0 + 1e-8  # a rotation that is off by far more than rounding
+    integrator = TrajectoryIntegrator()
+    for _ in range(2000):
+        T_odom_base, _ = integrator.step(step, 0.1)
+    rotation = T_odom_base[:3, :3]
+    assert np.abs(rotation.T @ rotation - np.eye(3)).max() < 1e-8
+    assert np.linalg.det(rotation) == pytest.approx(1.0, abs=1e-8)

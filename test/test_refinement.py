@@ -95,6 +95,15 @@ def test_refinement_keeps_a_zero_translation_start():
     np.testing.assert_array_equal(T, start)
 
 
+def test_a_zero_translation_start_leaves_the_other_starts():
+    """A network motion without translation is skipped, not returned, when another start (E's) has one."""
+    c = correspondences_from_flow(exact_quarter_flow(TRUTH), K, stride=4)
+    rough = motion([1.2, -1.8, 0.4], [0.35, -0.05, 1.0])
+    T, residual = refine_motion(c, make_transform(np.eye(3), np.zeros(3)), iterations=10, extra_starts=[rough])
+    assert np.linalg.norm(T[:3, 3]) == pytest.approx(1.0)
+    assert direction_error_deg(T[:3, 3], TRUTH[:3, 3]) < 0.5 and residual < 1e-3
+
+
 @pytest.mark.parametrize("stride", [1, 3])
 def test_correspondences_cell_centres(stride):
     c = correspondences_from_flow(np.zeros((2, 112, 160)), K, stride=stride)
