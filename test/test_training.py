@@ -210,3 +210,38 @@ def test_an_interrupted_run_resumes_to_the_same_weights(smoke_config: Path, one_
     b = torch.load(Path(resumed.out_dir) / "resume.pt", weights_only=True)
     assert a["step"] == b["step"] == base.train.steps
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+
+
+def test_a_refused_resume_leaves_the_folder_config_of_its_checkpoints(smoke_config: Path, one_thread: None,
+                                                                      tmp_path: Path) -> None:
+    import json
+    from dataclasses import replace
+
+    from tartanvo_ros.training.config import load_config
+    from tartanvo_ros.training.trainer import train
+
+    base = load_config(smoke_config)
+    run = replace(base, out_dir=str(tmp_path / "run"))
+    train(run, max_new_steps=1)
+    written = (Path(run.out_dir) / "config.json").read_text()
+    other = replace(run, train=replace(run.train, lr=run.train.lr * 10))
+    with pytest.raises(ValueError, match="other settings"):
+        train(other)
+    assert (Path(run.out_dir) / "config.json").read_text() == written
+    assert json.loads(written)["train"]["lr"] == run.train.lr
+
+
+def test_validation_reports_a_collapsed_network(smoke_config: Path) -> None:
+    """A network answering every pair alike has a prediction spread of 0 and is named by ``collapsed_sets``."""
+    from tartanvo_ros.training.config import load_config
+    from tartanvo_ros.training.trainer import Batch, collapsed_sets, validate
+
+    gen = torch.Generator().manual_seed(0)
+    sets = {"val": Batch(torch.randn(16, 4, generator=gen), torch.randn(16, 6, generator=gen), torch.ones(16))}
+    config = load_config(smoke_config)
+    constant = torch.nn.Linear(4, 6)
+    torch.nn.init.zeros_(constant.weight)
+    metrics = validate(constant, sets, config)
+    assert metrics["val/pred_spread"] == pytest.approx(0.0, abs=1e-9) and collapsed_sets(metrics) == ["val"]
+    metrics = validate(torch.nn.Linear(4, 6), sets, config)
+    assert metrics["val/pred_spread"] > 0.1 and collapsed_sets(metrics) == []

@@ -19,9 +19,15 @@ from .trajectory import MAV_LEVELS, TRAJECTORY_KINDS
 from .training import write_training_shards
 
 
+DEFAULT_SEED = 200
+"""Default scene seed of generated recordings: outside the bundled model's training and validation scenes."""
+
+
 def _add_sequence_args(p: argparse.ArgumentParser, frames: int) -> None:
     p.add_argument("--frames", type=int, default=frames, help="number of images (default %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="scene/trajectory/noise seed (default %(default)s)")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED,
+                   help="scene/trajectory/noise seed (default %(default)s: a scene the bundled model was not trained on; "
+                        "it was trained on seeds 0-9 and validated on 100-101, the held-out evaluation uses 300-303)")
     p.add_argument("--scene", choices=SCENE_KINDS, help="scene kind (default: the profile's)")
     p.add_argument("--trajectory", choices=TRAJECTORY_KINDS, help="trajectory kind (default: the profile's)")
     p.add_argument("--level", choices=tuple(MAV_LEVELS), default="medium", help="MAV difficulty (default %(default)s)")
@@ -108,7 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sample", help="small EuRoC-format recording for the demo (a few seconds)")
     p.add_argument("--out", type=Path, required=True, help="output folder (gets mav0/)")
     p.add_argument("--frames", type=int, default=60, help="number of images (default %(default)s)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED,
+                   help="scene/trajectory seed (default %(default)s: not a scene the bundled model was trained on)")
     p.set_defaults(func=_cmd_sample)
     p = sub.add_parser("euroc", help="EuRoC ASL folder (mav0/cam0, state_groundtruth_estimate0)")
     p.add_argument("--out", type=Path, required=True)

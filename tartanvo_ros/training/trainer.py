@@ -131,7 +131,9 @@ def loss_fn(config: RunConfig) -> Callable[[torch.Tensor, torch.Tensor, torch.Te
 def validate(model: nn.Module, sets: "dict[str, Batch]", config: RunConfig, chunk: int = 64) -> "dict[str, float]":
     """Per validation set: translation/rotation loss (the run's loss), median rotation and direction errors (deg).
 
-    ``*_updir``: the up-to-scale loss whatever the run's loss (comparable across runs).
+    ``*_updir``: the up-to-scale loss whatever the run's loss (comparable across runs). ``*/pred_spread``: the
+    predictions' standard deviation over the set relative to the targets' (mean over the 6 outputs); near zero the
+    network answers every pair alike (``collapsed_sets``).
     """
     fn = loss_fn(config)
     metrics: dict[str, float] = {}
@@ -149,9 +151,20 @@ def validate(model: nn.Module, sets: "dict[str, Batch]", config: RunConfig, chun
             metrics[f"{name}/updir_t"] = float(ut)
             metrics[f"{name}/rot_err_deg_median"] = float(rot.median())
             metrics[f"{name}/dir_err_deg_median"] = float(direction[observable].median()) if observable.any() else float("nan")
+            metrics[f"{name}/pred_spread"] = float((pred.std(0) / b.target.std(0).clamp_min(1e-12)).mean())
     model.train()
     metrics["val_loss"] = float(np.mean([metrics[f"{n}/loss"] for n in sets]))
     return metrics
+
+
+COLLAPSE_SPREAD = 0.02
+"""A validation set whose ``pred_spread`` is below this is reported as collapsed (one motion for every pair)."""
+
+
+def collapsed_sets(metrics: "dict[str, float]") -> "list[str]":
+    """Validation sets on which the predictions barely vary (``pred_spread`` < ``COLLAPSE_SPREAD``)."""
+    suffix = "/pred_spread"
+    return [k[: -len(suffix)] for k, v in metrics.items() if k.endswith(suffix) and v < COLLAPSE_SPREAD]
 
 
 def learning_rate(step: int, config: RunConfig) -> float:
@@ -226,7 +239,6 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
     torch.set_num_threads(config.train.threads)
     out = Path(config.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
     sources = Sources(*(load_pool(config.pool_dir(split)) if config.pool_count(split) else None
                         for split in ("train", "exact")))
     val_pool = load_pool(config.pool_dir("val")) if config.pool.val_count else None
@@ -245,6 +257,8 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
         torch.set_rng_state(state["torch_rng"])
         step, best, elapsed_before = state["step"], state["best"], state["elapsed_s"]
         log(f"resumed at step {step} (best val_loss {best['val_loss']:.4f})")
+    # Written once the pools loaded and a resume state was found compatible: it describes this folder's checkpoints.
+    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
     fn = loss_fn(config)
     bar = ProgressBar(config.train.steps)
     t_start = time.perf_counter()
@@ -284,6 +298,10 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
                 fh.write(json.dumps(record) + "\n")
             log(f"step {step}: val_loss {metrics['val_loss']:.4f} " + " ".join(
                 f"{k}={v:.3f}" for k, v in metrics.items() if k.endswith("median")))
+            collapsed = collapsed_sets(metrics)
+            if collapsed:
+                log(f"warning: step {step}: the network gives nearly the same motion for every pair of {', '.join(collapsed)} "
+                    f"(prediction spread < {COLLAPSE_SPREAD} of the targets'): collapsed, its losses say nothing")
             if metrics["val_loss"] < best["val_loss"]:
                 best = record
                 save_best(model, config, out / "best.pt", {"step": step, "elapsed_s": record["elapsed_s"],
