@@ -358,3 +358,14 @@ def test_integrator_keeps_the_chained_rotation_orthonormal():
     rotation = T_odom_base[:3, :3]
     assert np.abs(rotation.T @ rotation - np.eye(3)).max() < 1e-8
     assert np.linalg.det(rotation) == pytest.approx(1.0, abs=1e-8)
+
+
+def test_a_dis_model_can_be_deep_copied_and_pickled(random_model):
+    """The per-thread DIS instances are not part of the state: copies match with their own."""
+    import copy
+    import pickle
+
+    img = textured()[:448, :640, 0].copy()
+    pair = ([img], [np.ascontiguousarray(np.roll(img, 2, axis=1))])
+    flows = [m.flowNet.decode(*pair) for m in (random_model, copy.deepcopy(random_model), pickle.loads(pickle.dumps(random_model)))]
+    assert torch.equal(flows[0], flows[1]) and torch.equal(flows[0], flows[2])

@@ -485,3 +485,27 @@ def test_staged_results_folder_follows_the_umask_and_a_failed_write_keeps_the_pr
             raise OSError(28, "No space left on device")
     assert (out / "metrics.json").read_text() == "{}"
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no stage left behind
+
+
+@pytest.mark.parametrize("name, text, fragment", [("metrics.json", "{trunc", "Expecting property name"),
+                                                  ("failure.json", "{}", "no 'reason'")])
+def test_an_unreadable_result_in_the_comparison_folder_is_an_output_error(tmp_path, name, text, fragment):
+    from tartanvo_ros.replay.compare import collect_results
+    from tartanvo_ros.replay.errors import OutputError
+
+    folder = tmp_path / "rec" / "sys"
+    folder.mkdir(parents=True)
+    (folder / name).write_text(text)
+    with pytest.raises(OutputError, match=re.escape(str(folder / name)) + ".*" + fragment):
+        collect_results(tmp_path)
+
+
+def test_a_device_this_machine_lacks_is_a_usage_error(recordings, random_checkpoint, tmp_path, capsys, monkeypatch):
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    code = main([str(recordings["mcap"]), "--out", str(tmp_path / "o"), "--checkpoint", str(random_checkpoint),
+                 "--device", "cuda", "--quiet"])
+    assert code == 2
+    assert capsys.readouterr().err.strip().startswith("tartanvo-replay: error: device 'cuda' requested but torch")
+    assert not (tmp_path / "o").exists()

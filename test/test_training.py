@@ -245,3 +245,18 @@ def test_validation_reports_a_collapsed_network(smoke_config: Path) -> None:
     assert metrics["val/pred_spread"] == pytest.approx(0.0, abs=1e-9) and collapsed_sets(metrics) == ["val"]
     metrics = validate(torch.nn.Linear(4, 6), sets, config)
     assert metrics["val/pred_spread"] > 0.1 and collapsed_sets(metrics) == []
+
+
+def test_a_fresh_run_in_an_old_folder_starts_a_new_history(smoke_config: Path, one_thread: None, tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from tartanvo_ros.training.config import load_config
+    from tartanvo_ros.training.trainer import train
+
+    run = replace(load_config(smoke_config), out_dir=str(tmp_path / "run"))
+    train(run)
+    history = (Path(run.out_dir) / "history.jsonl").read_text()
+    assert history
+    (Path(run.out_dir) / "resume.pt").unlink()  # the next call is a fresh run in the same folder
+    train(run)
+    assert (Path(run.out_dir) / "history.jsonl").read_text().count("\n") == history.count("\n")

@@ -60,6 +60,16 @@ class DISMatcher(nn.Module):
         self.preset = preset
         self._per_thread = threading.local()
 
+    def __getstate__(self) -> Dict[str, object]:
+        """Picklable and deep-copyable: the per-thread DIS instances are not copied (each copy makes its own)."""
+        state = dict(self.__dict__)
+        state.pop("_per_thread", None)
+        return state
+
+    def __setstate__(self, state: Dict[str, object]) -> None:
+        super().__setstate__(state)
+        self._per_thread = threading.local()
+
     def _dis(self) -> "cv2.DISOpticalFlow":
         dis = getattr(self._per_thread, "dis", None)
         if dis is None:

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Optional
 
+from tartanvo_ros.device import DeviceError
 from tartanvo_ros.errors import TartanVOError
 from tartanvo_ros.geometry import quat_xyzw_from_matrix
 from tartanvo_ros.network.matching import DIS_PRESETS
@@ -43,6 +44,8 @@ from tartanvo_ros.replay.trajectories import apply_offset, parse_offset, read_tr
 
 PROG = "tartanvo-replay"
 CHECKPOINT_EXIT_CODE = 12
+USAGE_EXIT_CODE = 2
+"""argparse's exit code for usage errors, also given to a ``--device`` this machine does not have."""
 _T_BASE_CAM_NODE = transform_from_camera_to_base(DEFAULT_CAMERA_TO_BASE)
 NODE_DEFAULT_EST_OFFSET: tuple[float, ...] = tuple(
     round(float(v), 6) + 0.0 for v in (*_T_BASE_CAM_NODE[:3, 3], *quat_xyzw_from_matrix(_T_BASE_CAM_NODE[:3, :3]))
@@ -374,6 +377,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except ReplayError as exc:
         sys.stderr.write(f"{PROG}: error: {_one_line(exc)}\n")
         return exc.EXIT_CODE
+    except DeviceError as exc:  # a --device this machine does not have: a usage error
+        sys.stderr.write(f"{PROG}: error: {_one_line(exc)}\n")
+        return USAGE_EXIT_CODE
     except TartanVOError as exc:
         sys.stderr.write(f"{PROG}: error: {_one_line(exc)}\n")
         return CHECKPOINT_EXIT_CODE

@@ -169,10 +169,15 @@ def write_failure(out: Path, reason: str, details: Mapping[str, Any], metrics: M
 
 
 def read_result(folder: Path) -> Mapping[str, Any] | str | None:
-    """A results folder's metrics dict, its failure reason, or None if it holds neither."""
+    """A results folder's metrics dict, its failure reason, or None if it holds neither; ``OutputError`` if the file
+    is unreadable (edited, truncated by hand)."""
     for name, key in (("metrics.json", None), ("failure.json", "reason")):
         path = folder / name
         if path.is_file():
-            data = json.loads(path.read_text(encoding="utf-8"))
-            return data if key is None else str(data[key])
+            try:
+                data = json.loads(path.read_text(encoding="utf-8"))
+                return data if key is None else str(data[key])
+            except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+                what = f"no {exc}" if isinstance(exc, KeyError) else str(exc)
+                raise OutputError(f"cannot read the results in {path} ({what}); move or delete that folder") from None
     return None

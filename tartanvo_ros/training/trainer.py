@@ -157,6 +157,15 @@ def validate(model: nn.Module, sets: "dict[str, Batch]", config: RunConfig, chun
     return metrics
 
 
+def _trim_history(path: Path, step: int) -> None:
+    """Keep the validation records up to ``step`` (the resumed one; 0 for a fresh run): a fresh run in an old folder,
+    or a resume after a crash between a record and its resume state, appends no stale or duplicate lines."""
+    if not path.exists():
+        return
+    kept = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line)["step"] <= step]
+    path.write_text("".join(line + "\n" for line in kept))
+
+
 COLLAPSE_SPREAD = 0.02
 """A validation set whose ``pred_spread`` is below this is reported as collapsed (one motion for every pair)."""
 
@@ -259,6 +268,7 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
         log(f"resumed at step {step} (best val_loss {best['val_loss']:.4f})")
     # Written once the pools loaded and a resume state was found compatible: it describes this folder's checkpoints.
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
+    _trim_history(out / "history.jsonl", step)
     fn = loss_fn(config)
     bar = ProgressBar(config.train.steps)
     t_start = time.perf_counter()
@@ -298,6 +308,8 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
                 fh.write(json.dumps(record) + "\n")
             log(f"step {step}: val_loss {metrics['val_loss']:.4f} " + " ".join(
                 f"{k}={v:.3f}" for k, v in metrics.items() if k.endswith("median")))
+            if not math.isfinite(metrics["val_loss"]):
+                log(f"warning: step {step}: validation loss is {metrics['val_loss']}: best.pt is not updated")
             collapsed = collapsed_sets(metrics)
             if collapsed:
                 log(f"warning: step {step}: the network gives nearly the same motion for every pair of {', '.join(collapsed)} "
