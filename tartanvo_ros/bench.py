@@ -22,15 +22,19 @@ its peak RSS is its own. Cases:
   included; ``default-pipeline-network``: the same with ``motion="network"`` (no refinement);
   ``default-pipeline-pipelined``: the same frames through ``pipelined`` (frames admitted in order, their flows
   computed by ``recommended_matching_workers`` threads at once, overlapping the motion stage, as the offline replay
-  runs), ms per frame = wall time / frames (throughput).
+  runs), ms per frame = wall time / frames (throughput) over at least ``PIPELINED_MIN_FRAMES`` frames.
+
+Peak RSS is read right after the timed pairs (the FLOP-counting passes and bf16's fp32 comparison run after it).
 
 ``--threads 0`` (default) uses the threads the node would: all cores for the published architecture,
 ``recommended_torch_threads`` (1 torch thread) for the DIS-based default pipeline.
 
 Timings do not depend on the weights' values, so the published architecture is timed with random
 weights (the official file cannot be downloaded here). The achieved fraction of the fp32 peak is given
-against two peaks: the theoretical one of this CPU (cores x clock x fp32 FLOP/cycle: 32 with AVX2 FMA,
-64 with two AVX-512 FMA units) and the one a large fp32 matrix product actually reaches here. Rates use
+against the larger of the theoretical peak of this CPU (cores x clock x fp32 FLOP/cycle: 32 with AVX2 FMA,
+64 with two AVX-512 FMA units; the clock as the OS reports it, which on a VM can be below the turbo clock) and
+the rate a large fp32 matrix product reaches here (measured before and after the cases), and against that GEMM
+rate alone. Rates use
 the FLOPs a case executes (counted as it runs); a last column divides the architecture's direct-convolution
 FLOPs by the time, which is what an fp32 limit of the published architecture refers to (Winograd
 convolutions execute fewer).
@@ -47,6 +51,7 @@ import resource
 import statistics
 import sys
 import time
+from queue import Empty
 from typing import Any, Callable, Dict, List
 
 import cv2
@@ -54,7 +59,7 @@ import numpy as np
 import torch
 
 from .checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
-from .device import resolve_device
+from .device import DeviceError, resolve_device
 from .network import VONet, correlation, correlation_reference
 from .network.pwcnet import FLOW_NORM
 from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads, use_recommended_opencv_threads
@@ -170,16 +175,22 @@ def _bf16_deviation(model: VONet, frames: List[torch.Tensor], layer: torch.Tenso
     }
 
 
+PIPELINED_MIN_FRAMES = 60
+"""The pipelined case streams at least this many frames: its throughput is wall time / frames, and a short stream
+would be dominated by the start (flows of later frames already under way) and the final drain."""
+
+
 def _time_pipelined(session: VOSession, frames: List[np.ndarray], k: Intrinsics) -> List[float]:
-    """Per-frame intervals (ms) between consecutive results of ``pipelined`` after the first two frames."""
-    stamps: List[float] = []
-    for _ in pipelined(session, ((i, f, i * 50_000_000, k) for i, f in enumerate(frames))):
-        stamps.append(time.perf_counter())
-    return [(b - a) * 1e3 for a, b in zip(stamps[1:], stamps[2:])]
+    """``[ms per frame]``: the wall time from the first frame handed to ``pipelined`` to its last result, over the
+    frames (the results come in bursts, so per-result intervals say nothing; one throughput figure)."""
+    start = time.perf_counter()
+    count = sum(1 for _ in pipelined(session, ((i, f, i * 50_000_000, k) for i, f in enumerate(frames))))
+    return [(time.perf_counter() - start) * 1e3 / count]
 
 
-def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Callable[[int], Any], Dict[str, float], Dict[str, Any]]":
-    """The per-pair step of an official-architecture case, its GFLOP per pair and extra results (bf16 deviation).
+def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Callable[[int], Any], Callable[[], Dict[str, Any]]]":
+    """The per-pair step of an official-architecture case, and a function that counts its GFLOP per pair (and, for
+    bf16, its deviation from fp32). Call that one after the timing: its passes would otherwise raise the peak RSS.
 
     GFLOP: ``gflop_per_pair`` is what the step executes (counted as it runs, under the caller's
     ``inference_mode``: Winograd convolutions count their products and transforms), ``gflop_direct_per_pair``
@@ -188,13 +199,10 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
     frames = [_tensor(f, device) for f in _frames(repeats + 3, 448, 640)]
     layer = torch.rand(1, 2, 112, 160, device=device)
     model = _official_model(device, plain=(name == "official-plain"))
-    extra: Dict[str, Any] = {}
     if name == "official-plain":
         step: Callable[[int], Any] = lambda i: model(frames[i], frames[i + 1], layer)  # noqa: E731
     elif name in ("official-optimised", "official-optimised-bf16"):
         step = _streaming_step(model, frames, layer, bf16=name.endswith("-bf16"))
-        if name.endswith("-bf16"):
-            extra["deviation_from_fp32"] = _bf16_deviation(model, frames, layer, step)
     elif name == "matching-only":
         step = lambda i: model.flowNet(frames[i], frames[i + 1])  # noqa: E731
     elif name == "pose-only":
@@ -202,14 +210,19 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
         step = lambda i: model.pose_from_flow(flow, layer)  # noqa: E731
     else:
         raise ValueError(f"unknown case {name!r}")
-    # A streaming step(0) starts without a cached pyramid and encodes both frames: one encoder pass is not per pair.
-    encoder = _count_gflop(lambda: model.encode(frames[0])) if name.startswith("official-optimised") else 0.0
-    counts: Dict[str, float] = {}
-    for key, winograd in (("gflop_per_pair", True), ("gflop_direct_per_pair", False)):
-        model.flowNet.winograd = winograd
-        counts[key] = _count_gflop(lambda: step(0)) - encoder
-    model.flowNet.winograd = True
-    return step, counts, extra
+    def count() -> Dict[str, Any]:
+        # A streaming step(0) starts without a cached pyramid and encodes both frames: one encoder pass is not per pair.
+        encoder = _count_gflop(lambda: model.encode(frames[0])) if name.startswith("official-optimised") else 0.0
+        counts: Dict[str, Any] = {}
+        for key, winograd in (("gflop_per_pair", True), ("gflop_direct_per_pair", False)):
+            model.flowNet.winograd = winograd
+            counts[key] = _count_gflop(lambda: step(0)) - encoder
+        model.flowNet.winograd = True
+        if name.endswith("-bf16"):
+            counts["deviation_from_fp32"] = _bf16_deviation(model, frames, layer, step)
+        return counts
+
+    return step, count
 
 
 def _setup_process(name: str, threads: int) -> None:
@@ -224,12 +237,13 @@ def _lockstep_worker(name: str, repeats: int, device_name: str, threads: int, co
     _setup_process(name, threads)
     device = resolve_device(device_name)
     with torch.inference_mode():
-        step, flops, _ = _official_step(name, repeats, device)
+        step, count = _official_step(name, repeats, device)
         step(0)
-        conn.send(flops)
+        conn.send("ready")
         while (i := conn.recv()) is not None:
             conn.send(_time(lambda _: step(i), 1, 0, device)[0])
-    conn.send(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+        rss = _peak_rss_mb()
+        conn.send((count(), rss))
 
 
 def _receive(conn: Any, proc: Any, name: str) -> Any:
@@ -254,7 +268,7 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
         pipes[name] = parent
     try:
         for name in names:
-            gflop[name] = _receive(pipes[name], procs[name], name)
+            _receive(pipes[name], procs[name], name)  # set up and warmed up
         times: Dict[str, List[float]] = {name: [] for name in names}
         for i in range(1, repeats + 1):
             for name in names if i % 2 else names[::-1]:
@@ -263,7 +277,7 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
         rss = {}
         for name in names:
             pipes[name].send(None)
-            rss[name] = _receive(pipes[name], procs[name], name)
+            gflop[name], rss[name] = _receive(pipes[name], procs[name], name)
             procs[name].join()
     finally:
         for proc in procs.values():
@@ -289,10 +303,10 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
     result: Dict[str, Any] = {"case": name, "device": device_name, "threads": torch.get_num_threads()}
     with torch.inference_mode():
         if name.startswith("official") or name in ("matching-only", "pose-only"):
-            step, flops, extra = _official_step(name, repeats, device)
-            result.update(extra)
+            step, count = _official_step(name, repeats, device)
             times = _time(step, repeats, warmup=1, device=device)
-            result.update(flops)
+            result["peak_rss_mb"] = _peak_rss_mb()  # before the FLOP-counting passes
+            result.update(count())
         elif name.startswith("default-pipeline"):
             path = default_checkpoint_path()
             if path.exists():
@@ -305,7 +319,7 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             torch.set_num_threads(result["threads"])
             motion = "network" if name.endswith("-network") else PipelineConfig.motion
             session = VOSession(model, PipelineConfig(device=device_name, motion=motion))
-            frames_np, k = _rendered_frames(repeats + 2)
+            frames_np, k = _rendered_frames(max(repeats, PIPELINED_MIN_FRAMES) + 2 if name.endswith("-pipelined") else repeats + 2)
             if name.endswith("-pipelined"):
                 # as the offline replay (each case runs in its own process)
                 result["opencv_threads"] = use_recommended_opencv_threads(model)
@@ -316,11 +330,20 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
         else:
             raise ValueError(f"unknown case {name!r}")
     result["ms"] = times
-    result["ms_median"] = statistics.mean(times) if name.endswith("-pipelined") else statistics.median(times)
-    result["ms_p90"] = float(np.percentile(times, 90))
+    if name.endswith("-pipelined"):  # one throughput figure: wall time / frames (the intervals come in bursts)
+        result["ms_median"], result["ms_p90"] = times[0], None
+    else:
+        result["ms_median"], result["ms_p90"] = statistics.median(times), float(np.percentile(times, 90))
     result["fps"] = 1e3 / result["ms_median"]
-    result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    result.setdefault("peak_rss_mb", _peak_rss_mb())
+    if device.type == "cuda":
+        result["peak_cuda_mb"] = torch.cuda.max_memory_allocated(device) / 2**20
     return result
+
+
+def _peak_rss_mb() -> float:
+    """Peak RSS of this process so far, MiB (``ru_maxrss`` is KiB on Linux)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _worker(args: "tuple[str, int, str, int]", queue: "mp.Queue[Dict[str, Any]]") -> None:
@@ -335,7 +358,13 @@ def run_isolated(name: str, repeats: int, device: str, threads: int) -> Dict[str
     queue: "mp.Queue[Dict[str, Any]]" = ctx.Queue()
     proc = ctx.Process(target=_worker, args=((name, repeats, device, threads), queue))
     proc.start()
-    result = queue.get()
+    while True:
+        try:
+            result = queue.get(timeout=1.0)
+            break
+        except Empty:
+            if not proc.is_alive():
+                raise RuntimeError(f"the {name} process exited with code {proc.exitcode} (its traceback is above)") from None
     proc.join()
     return result
 
@@ -356,7 +385,9 @@ def median_round(runs: List[Dict[str, Any]]) -> Dict[str, Any]:
 
 
 def theoretical_peak_gflops(threads: int) -> float:
-    """cores x clock x fp32 FLOP/cycle, from /proc/cpuinfo (AVX-512 assumed to have two FMA units)."""
+    """cores x clock x fp32 FLOP/cycle (AVX-512 assumed to have two FMA units). The clock is the maximum (turbo)
+    frequency where cpufreq reports it, else /proc/cpuinfo's ``cpu MHz`` (on a VM: the nominal clock, which turbo
+    can exceed; ``fp32_peak_gflops`` then takes the measured GEMM when that is higher)."""
     flags, mhz = "", 2000.0
     try:
         with open("/proc/cpuinfo") as fh:
@@ -367,8 +398,20 @@ def theoretical_peak_gflops(threads: int) -> float:
                     mhz = float(line.split(":")[1])
     except OSError:
         pass
+    try:
+        with open("/sys/devices/system/cpu/cpu0/cpufreq/cpuinfo_max_freq") as fh:
+            mhz = max(mhz, int(fh.read()) / 1e3)
+    except (OSError, ValueError):
+        pass
     per_cycle = 64 if " avx512f" in flags else 32 if " fma" in flags else 16
     return threads * mhz / 1e3 * per_cycle
+
+
+def fp32_peak_gflops(theoretical: float, gemm: "List[float]") -> float:
+    """The peak the % columns use: the larger of the theoretical peak and the best measured GEMM (a measured rate
+    above the theoretical one means the clock is higher than reported). The true peak may be higher still, so the
+    fractions are upper bounds."""
+    return max([theoretical, *gemm])
 
 
 def measured_gemm_gflops(threads: int, n: int = 2048, repeats: int = 5) -> float:
@@ -395,15 +438,17 @@ def machine_description() -> str:
 
 
 def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops: float) -> str:
-    """Markdown table of the cases; % columns against the theoretical and the measured-GEMM fp32 peak.
+    """Markdown table of the cases; % columns against the fp32 peak (``fp32_peak_gflops``) and the measured GEMM.
 
     The rate columns use the FLOPs a case executes; the last FLOP column divides the architecture's
     direct-convolution count by the time instead: above 100 % means faster than any direct-convolution fp32
-    implementation could run on this CPU (Winograd convolutions execute fewer FLOPs).
+    implementation could run on this CPU (Winograd convolutions execute fewer FLOPs). The peaks are the CPU's:
+    the % columns read n/a for a case on CUDA. ``ms/pair`` of a pipelined case is its throughput (wall time /
+    frames), so it has no p90.
     """
     rows = [
         "| case | device | threads | ms/pair median | p90 | frames/s | GFLOP/pair executed (direct conv.) | GFLOP/s | "
-        "% theoretical peak | % GEMM peak | direct-conv. GFLOP / time, % theoretical peak | peak RSS MB |",
+        "% fp32 peak | % GEMM | direct-conv. GFLOP / time, % fp32 peak | peak RSS MiB |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
@@ -412,14 +457,18 @@ def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops:
         seconds = r["ms_median"] / 1e3
         if gflop and r["case"].endswith("-bf16"):
             flops = f"{gflop:.1f} ({direct:.1f}) | {gflop / seconds:.0f} | n/a (bf16) | n/a (bf16) | n/a (bf16)"
+        elif gflop and str(r["device"]).startswith("cuda"):
+            flops = f"{gflop:.1f} ({direct:.1f}) | {gflop / seconds:.0f} | n/a (GPU) | n/a (GPU) | n/a (GPU)"
         elif gflop:
             rate = gflop / seconds
             flops = (f"{gflop:.1f} ({direct:.1f}) | {rate:.0f} | {100 * rate / peak_gflops:.0f} | {100 * rate / gemm_gflops:.0f} | "
                      f"{100 * direct / seconds / peak_gflops:.0f}")
         else:
             flops = "- | - | - | - | -"
+        p90 = "-" if r["ms_p90"] is None else f"{r['ms_p90']:.1f}"
+        memory = f"{r['peak_rss_mb']:.0f}" + (f" (GPU {r['peak_cuda_mb']:.0f})" if "peak_cuda_mb" in r else "")
         rows.append(
-            f"| {r['case']} | {r['device']} | {r['threads']} | {r['ms_median']:.1f} | {r['ms_p90']:.1f} | {r['fps']:.1f} | {flops} | {r['peak_rss_mb']:.0f} |"
+            f"| {r['case']} | {r['device']} | {r['threads']} | {r['ms_median']:.1f} | {p90} | {r['fps']:.1f} | {flops} | {memory} |"
         )
     return "\n".join(rows)
 
@@ -436,22 +485,30 @@ def main(argv: "List[str] | None" = None) -> int:
     parser.add_argument("--rounds", type=int, default=1,
                         help="passes over the cases (order reversed every other pass); the table shows the median pass per case")
     parser.add_argument("--node", action="store_true", help="also measure the node end to end over DDS")
+    parser.add_argument("--node-frames", type=int, default=300,
+                        help="frames of the node measurement (default 300: a p99 of ~300 latencies)")
     parser.add_argument("--node-rate-hz", type=float, default=10.0,
                         help="camera rate of the node measurement (10: below the node's capacity, so latency is not queueing)")
     parser.add_argument("--json", help="also write all results to this JSON file")
     args = parser.parse_args(argv)
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
-        print("--device cuda requested but torch reports no CUDA device", file=sys.stderr)
+    try:
+        resolve_device(args.device)
+    except DeviceError as exc:
+        print(f"tartanvo-bench: {exc}", file=sys.stderr)
         return 2
     if args.rounds < 1:
         parser.error("--rounds must be >= 1")
-    passes = run_rounds(args.cases, args.rounds, args.repeats, args.device, args.threads)
-    results = [median_round([r for p in passes for r in p if r["case"] == c]) for c in args.cases]
     peak_threads = args.threads or os.cpu_count() or 1
-    peak = args.peak_gflops or theoretical_peak_gflops(peak_threads)
-    gemm = measured_gemm_gflops(peak_threads)
+    gemm_runs = [measured_gemm_gflops(peak_threads)]  # before and after the passes: the host's speed drifts
+    passes = run_rounds(args.cases, args.rounds, args.repeats, args.device, args.threads)
+    gemm_runs.append(measured_gemm_gflops(peak_threads))
+    results = [median_round([r for p in passes for r in p if r["case"] == c]) for c in args.cases]
+    theoretical = args.peak_gflops or theoretical_peak_gflops(peak_threads)
+    peak = fp32_peak_gflops(theoretical, [] if args.peak_gflops else gemm_runs)
+    gemm = max(gemm_runs)
     print(f"machine: {machine_description()}")
-    print(f"fp32 peak on {peak_threads} threads: theoretical {peak:.0f} GFLOP/s, 2048^3 GEMM measured {gemm:.0f} GFLOP/s")
+    print(f"fp32 on {peak_threads} threads: theoretical peak {theoretical:.0f} GFLOP/s, 2048^3 GEMM measured "
+          f"{gemm_runs[0]:.0f} before / {gemm_runs[1]:.0f} after the cases; % columns against {peak:.0f} (the larger)")
     print(format_table(results, peak, gemm))
     by = {r["case"]: r for r in results}
     if "official-plain" in by and "official-optimised" in by:
@@ -480,18 +537,22 @@ def main(argv: "List[str] | None" = None) -> int:
     if args.node:
         from .bench_node import run_node_benchmark
 
-        node_result = run_node_benchmark(rate_hz=args.node_rate_hz)
+        node_result = run_node_benchmark(frames=args.node_frames, rate_hz=args.node_rate_hz)
+        before, after = node_result["pipeline_compute_ms_before_after"]
         print(
-            f"node end to end (image published -> odometry received, DDS localhost, {node_result['rate_hz']:.0f} Hz): "
+            f"node end to end (image published -> odometry received, DDS localhost, {node_result['rate_hz']:.0f} Hz, "
+            f"{node_result['latency_samples']} latencies after the warm-up): "
             f"p50 {node_result['latency_ms_p50']:.1f} ms, p99 {node_result['latency_ms_p99']:.1f} ms, "
             f"{node_result['odometry_received']}/{node_result['frames_published'] - 1} odometry messages, "
-            f"node peak RSS {node_result['node_peak_rss_mb']:.0f} MB; pipeline compute on the same frames "
-            f"{node_result['pipeline_compute_ms_median']:.1f} ms: p99 = {node_result['p99_over_compute']:.2f}x compute; the node's "
+            f"node peak RSS {node_result['node_peak_rss_mb']:.0f} MiB; pipeline compute on the same frames "
+            f"{node_result['pipeline_compute_ms_median']:.1f} ms (median back to back: {before:.1f} before, {after:.1f} after "
+            f"the node): p99 = {node_result['p99_over_compute']:.2f}x compute; the node's "
             f"own inference {node_result['node_inference_ms_mean']:.1f} ms: p99 = {node_result['p99_over_node_inference']:.2f}x"
         )
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"machine": machine_description(), "peak_gflops": peak, "gemm_gflops": gemm, "results": results,
+            json.dump({"machine": machine_description(), "peak_gflops": peak, "theoretical_gflops": theoretical,
+                       "gemm_gflops": gemm_runs, "results": results,
                        "passes": passes, "node": node_result}, fh, indent=1)
     return 0
 

@@ -5,15 +5,20 @@ with CameraInfo at ``rate_hz`` (slower than inference, so latency is not queuein
 each odometry message the time since its image was published. Also reports the node's peak RSS
 (``VmHWM`` of its process). DDS stays on localhost (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
 The frames are the rendered EuRoC-like ones of ``tartanvo-bench``'s default-pipeline cases. The latency is
-compared with two compute times: the same frames through ``VOSession.process`` in this process before the node
-starts (back to back, the node's threads), and the node's own mean inference time (``inference_ms_mean`` of its
-``/diagnostics``, last 50 frames, paced at ``rate_hz`` beside DDS).
+compared with two compute times: the same frames through ``VOSession.process`` in this process, back to back with
+the node's threads, measured before the node starts and again after it stopped (the host's speed drifts; the ratio
+uses their mean), and the node's own mean inference time (``inference_ms_mean`` of its ``/diagnostics``, last 50
+frames, paced at ``rate_hz`` beside DDS).
+
+Isolation: an existing ``ROS_DOMAIN_ID`` is kept (else ``DOMAIN_ID``), and the node's outputs are remapped to
+``/tartanvo_bench_<pid>/...``, so two runs on one host do not see each other's odometry.
 """
 from __future__ import annotations
 
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Any, Dict, List, Optional
 
@@ -33,10 +38,10 @@ def _peak_rss_mb(pid: int) -> Optional[float]:
     return None
 
 
-def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str = "", warmup: int = 5) -> Dict[str, Any]:
+def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str = "", warmup: int = 5) -> Dict[str, Any]:
     """Latency statistics (ms) of the node on a synthetic stream; see the module docstring."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ["ROS_DOMAIN_ID"] = DOMAIN_ID
+    os.environ.setdefault("ROS_DOMAIN_ID", DOMAIN_ID)
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
@@ -48,13 +53,20 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
     from .bench import _rendered_frames
 
     gray, k = _rendered_frames(frames)
-    compute_ms = _pipeline_compute_ms(gray, k, checkpoint)
+    compute_before_ms = _pipeline_compute_ms(gray, k, checkpoint)
 
-    args = [sys.executable, "-m", "tartanvo_ros.node", "--ros-args", "-r", "image:=/bench/image",
-            "-r", "camera_info:=/bench/camera_info"]
+    ns = f"/tartanvo_bench_{os.getpid()}"
+    args = [sys.executable, "-m", "tartanvo_ros.node", "--ros-args", "-r", f"image:={ns}/image",
+            "-r", f"camera_info:={ns}/camera_info", "-r", f"/tartanvo/odom:={ns}/odom", "-r", f"/diagnostics:={ns}/diagnostics"]
     if checkpoint:
         args += ["-p", f"checkpoint:={checkpoint}"]
-    node_proc = subprocess.Popen(args, env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    log = tempfile.TemporaryFile()  # the node's log: a pipe nobody reads would block the node once full
+    node_proc = subprocess.Popen(args, env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=log)
+
+    def log_tail() -> str:
+        log.seek(0)
+        return log.read().decode(errors="replace")[-2000:]
+
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("tartanvo_bench", context=context)
@@ -62,11 +74,12 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
     executor.add_node(node)
     sent: Dict[int, float] = {}
     latencies: List[float] = []
-    node.create_subscription(
-        Odometry, "/tartanvo/odom",
-        lambda msg: latencies.append(time.perf_counter() - sent[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec]),
-        10,
-    )
+    def on_odom(msg: Any) -> None:
+        published = sent.get(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+        if published is not None:
+            latencies.append(time.perf_counter() - published)
+
+    node.create_subscription(Odometry, f"{ns}/odom", on_odom, 10)
     node_inference: List[float] = []  # the node's own inference_ms_mean (last 50 frames) from /diagnostics
     camera_models: List[int] = [0]  # the node's camera_model_builds, from /diagnostics
 
@@ -78,24 +91,24 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
                 elif kv.key == "camera_model_builds":
                     camera_models[0] = int(kv.value)
 
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
-    image_pub = node.create_publisher(Image, "/bench/image", qos_profile_sensor_data)
-    info_pub = node.create_publisher(CameraInfo, "/bench/camera_info", qos_profile_sensor_data)
+    node.create_subscription(DiagnosticArray, f"{ns}/diagnostics", on_diagnostics, 10)
+    image_pub = node.create_publisher(Image, f"{ns}/image", qos_profile_sensor_data)
+    info_pub = node.create_publisher(CameraInfo, f"{ns}/camera_info", qos_profile_sensor_data)
     info = CameraInfo(width=k.width, height=k.height, distortion_model="plumb_bob")  # the frames' own camera
     info.k = [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0]
     info.p = [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
     info.d = [0.0] * 5
     try:
         deadline = time.monotonic() + 60.0
-        while image_pub.get_subscription_count() == 0 or node.count_publishers("/tartanvo/odom") == 0:
+        while image_pub.get_subscription_count() == 0 or node.count_publishers(f"{ns}/odom") == 0:
             if node_proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"node did not come up: {node_proc.stderr.read().decode()[-2000:] if node_proc.stderr else ''}")
+                raise RuntimeError(f"node did not come up: {log_tail()}")
             executor.spin_once(timeout_sec=0.05)
         # CameraInfo and Image travel on different topics: let the node take the first CameraInfo before the
         # first image, else that image is dropped (no intrinsics yet) and the stream starts one frame late.
         while camera_models[0] == 0:
             if node_proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("node did not take the CameraInfo")
+                raise RuntimeError(f"node did not take the CameraInfo: {log_tail()}")
             info_pub.publish(info)
             executor.spin_once(timeout_sec=0.1)
         period = 1.0 / rate_hz
@@ -118,6 +131,9 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
         rclpy.shutdown(context=context)
         node_proc.terminate()
         node_proc.wait(timeout=10)
+        log.close()
+    compute_after_ms = _pipeline_compute_ms(gray, k, checkpoint)
+    compute_ms = 0.5 * (compute_before_ms + compute_after_ms)
     ms = np.array(latencies[warmup:]) * 1e3
     return {
         "frames_published": frames,
@@ -127,6 +143,8 @@ def run_node_benchmark(frames: int = 100, rate_hz: float = 10.0, checkpoint: str
         "node_peak_rss_mb": rss,
         "rate_hz": rate_hz,
         "pipeline_compute_ms_median": compute_ms,
+        "pipeline_compute_ms_before_after": [compute_before_ms, compute_after_ms],
+        "latency_samples": int(len(ms)),
         "p99_over_compute": float(np.percentile(ms, 99)) / compute_ms if len(ms) else float("nan"),
         "node_inference_ms_mean": node_inference[-1] if node_inference else float("nan"),
         "p99_over_node_inference": float(np.percentile(ms, 99)) / node_inference[-1] if len(ms) and node_inference else float("nan"),

@@ -30,3 +30,32 @@ def test_lockstep_times_both_sides_in_turn_and_returns_a_table_row() -> None:
     # Winograd convolutions execute about a third of the architecture's direct-convolution arithmetic.
     assert row["gflop_direct_per_pair"] > 100 and 20 < row["gflop_per_pair"] < 0.5 * row["gflop_direct_per_pair"]
     assert row["peak_rss_mb"] > 0
+
+
+def test_the_peak_is_the_larger_of_the_theoretical_and_the_measured_gemm() -> None:
+    assert bench.fp32_peak_gflops(269.0, [225.0, 240.0]) == 269.0
+    assert bench.fp32_peak_gflops(269.0, [300.0, 332.0]) == 332.0  # a GEMM above it: the clock is higher than reported
+
+
+def test_pipelined_throughput_is_wall_time_over_frames(monkeypatch: pytest.MonkeyPatch) -> None:
+    """One figure for the whole stream, not intervals between results (they come in bursts)."""
+    import time
+
+    def fake_pipelined(session, items):
+        for tag, *_ in items:
+            time.sleep(0.002)
+            yield tag, None
+
+    monkeypatch.setattr(bench, "pipelined", fake_pipelined)
+    times = bench._time_pipelined(None, [None] * 20, None)
+    assert len(times) == 1 and 2.0 <= times[0] < 10.0
+
+
+def test_table_marks_throughput_rows_and_gpu_rows() -> None:
+    rows = [{"case": "default-pipeline-pipelined", "device": "cpu", "threads": 1, "ms_median": 25.0, "ms_p90": None,
+             "fps": 40.0, "peak_rss_mb": 400.0},
+            {"case": "official-optimised", "device": "cuda", "threads": 2, "ms_median": 40.0, "ms_p90": 41.0, "fps": 25.0,
+             "peak_rss_mb": 900.0, "peak_cuda_mb": 1200.0, "gflop_per_pair": 40.0, "gflop_direct_per_pair": 104.7}]
+    table = bench.format_table(rows, 269.0, 225.0).splitlines()
+    assert "| 25.0 | - | 40.0 |" in table[2]
+    assert "n/a (GPU)" in table[3] and "900 (GPU 1200)" in table[3]
