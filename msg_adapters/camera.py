@@ -65,10 +65,23 @@ def _readonly(array: FloatArray) -> FloatArray:
     return array
 
 
-def _check_focal(name: str, fx: float, fy: float) -> None:
-    """Focal lengths must be finite and positive."""
+MAX_CAMERA_PARAMETER_PX = 1e7
+"""Largest focal length or principal-point coordinate accepted (px): far beyond any lens, small enough that the
+arithmetic on it cannot overflow."""
+MIN_FOCAL_PX = 1e-3
+"""Smallest focal length accepted (px)."""
+
+
+def _check_focal(name: str, fx: float, fy: float, cx: float = 0.0, cy: float = 0.0) -> None:
+    """Focal lengths finite and in [``MIN_FOCAL_PX``, ``MAX_CAMERA_PARAMETER_PX``], the principal point within
+    ``MAX_CAMERA_PARAMETER_PX``."""
     if not (math.isfinite(fx) and math.isfinite(fy) and fx > 0.0 and fy > 0.0):
         raise CameraInfoError(f"{name} focal lengths must be finite and > 0, got fx={fx}, fy={fy}")
+    if not (MIN_FOCAL_PX <= fx <= MAX_CAMERA_PARAMETER_PX and MIN_FOCAL_PX <= fy <= MAX_CAMERA_PARAMETER_PX):
+        raise CameraInfoError(f"{name} focal lengths must be within [{MIN_FOCAL_PX:g}, {MAX_CAMERA_PARAMETER_PX:g}] px, "
+                              f"got fx={fx}, fy={fy}")
+    if not (abs(cx) <= MAX_CAMERA_PARAMETER_PX and abs(cy) <= MAX_CAMERA_PARAMETER_PX):
+        raise CameraInfoError(f"{name} principal point must be within {MAX_CAMERA_PARAMETER_PX:g} px, got cx={cx}, cy={cy}")
 
 
 def _check_finite(name: str, values: FloatArray) -> None:
@@ -120,7 +133,7 @@ class CameraModel:
         if not np.any(k):
             raise CameraInfoError("CameraInfo.k is all zero: the camera is uncalibrated")
         k_full = k.reshape(3, 3)
-        _check_focal("CameraInfo.k", float(k_full[0, 0]), float(k_full[1, 1]))
+        _check_focal("CameraInfo.k", float(k_full[0, 0]), float(k_full[1, 1]), float(k_full[0, 2]), float(k_full[1, 2]))
         if not np.allclose(k_full[2], [0.0, 0.0, 1.0]):
             raise CameraInfoError(f"CameraInfo.k last row must be [0, 0, 1], got {k_full[2].tolist()}")
         model, d = _distortion(msg)
@@ -132,7 +145,7 @@ class CameraModel:
         p = get_float_array_field(msg, ("p", "P"), 12)
         _check_finite("p", p)
         p_full = np.hstack([k_full, np.zeros((3, 1))]) if not np.any(p) else p.reshape(3, 4)
-        _check_focal("CameraInfo.p", float(p_full[0, 0]), float(p_full[1, 1]))
+        _check_focal("CameraInfo.p", float(p_full[0, 0]), float(p_full[1, 1]), float(p_full[0, 2]), float(p_full[1, 2]))
         if not np.allclose(p_full[2], [0.0, 0.0, 1.0, 0.0]):
             raise CameraInfoError(f"CameraInfo.p last row must be [0, 0, 1, 0], got {p_full[2].tolist()}")
         binning_x = max(1, get_int_field(msg, "binning_x"))
@@ -163,7 +176,7 @@ class CameraModel:
     def from_intrinsics(cls, fx: float, fy: float, cx: float, cy: float, width: int, height: int) -> CameraModel:
         """Undistorted pinhole model (K = P, R = I) from intrinsics in pixels, for topics without CameraInfo."""
         values = [float(v) for v in (fx, fy, cx, cy)]
-        _check_focal("intrinsics", values[0], values[1])
+        _check_focal("intrinsics", *values)
         if not all(math.isfinite(v) for v in values[2:]):
             raise CameraInfoError(f"principal point must be finite, got cx={cx}, cy={cy}")
         for name, size in (("width", width), ("height", height)):

@@ -26,6 +26,11 @@ CODECS: tuple[str, ...] = ("jpeg", "png")
 _CODEC_ALIASES = {"jpg": "jpeg"}
 TRANSPORT_SUFFIX = "compressed"
 """The name image_transport's compressed transport appends to the base image topic (``/cam/image_raw/compressed``)."""
+MAX_DECODED_PIXELS = 64 * 1024 * 1024
+"""Default bound on the pixels a PNG or JPEG header may claim (64 Mpx, e.g. 8192x8192): checked before decoding, so
+a few kilobytes claiming 30000x30000 are rejected instead of allocating gigabytes."""
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_JPEG_SOF_MARKERS = frozenset((0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF))
 
 
 def base_image_topic(topic: str) -> str:
@@ -74,19 +79,53 @@ def parse_compressed_format(fmt: object) -> CompressedFormat:
     return CompressedFormat(source, _CODEC_ALIASES.get(codec, codec), stored)
 
 
-def compressed_image_to_numpy(msg: object) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
+def encoded_image_size(data: bytes | UInt8Array) -> tuple[int, int] | None:
+    """``(width, height)`` from a PNG's ``IHDR`` or a JPEG's start-of-frame header, without decoding; ``None`` for
+    other data (another codec, or no such header in it)."""
+    head = bytes(data[:65536])  # headers come first; a JPEG's frame header follows its tables
+    if head.startswith(_PNG_SIGNATURE) and head[12:16] == b"IHDR" and len(head) >= 24:
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if not head.startswith(b"\xff\xd8"):
+        return None
+    i = 2
+    while i + 4 <= len(head):
+        if head[i] != 0xFF:
+            return None
+        marker = head[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        if marker == 0x01 or 0xD0 <= marker <= 0xD8:  # markers without a length
+            i += 2
+            continue
+        if marker in _JPEG_SOF_MARKERS:
+            if i + 9 > len(head):
+                return None
+            return int.from_bytes(head[i + 7 : i + 9], "big"), int.from_bytes(head[i + 5 : i + 7], "big")
+        i += 2 + int.from_bytes(head[i + 2 : i + 4], "big")
+    return None
+
+
+def compressed_image_to_numpy(msg: object, max_pixels: int = MAX_DECODED_PIXELS) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
     """The decoded pixels as stored: ``(H, W)`` or ``(H, W, 3|4)`` (BGR/BGRA order), uint8 or uint16.
 
-    Raises :class:`ImageDecodeError` when ``data`` is empty or not a readable image of its codec.
+    Raises :class:`ImageDecodeError` when ``data`` is empty, not a readable image of its codec, or its PNG/JPEG
+    header claims more than ``max_pixels`` pixels (checked before decoding).
     """
-    return _decode(msg, parse_compressed_format(get_field(msg, "format")))
+    return _decode(msg, parse_compressed_format(get_field(msg, "format")), max_pixels)
 
 
-def _decode(msg: object, fmt: CompressedFormat) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
+def _decode(msg: object, fmt: CompressedFormat, max_pixels: int = MAX_DECODED_PIXELS) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
     """:func:`compressed_image_to_numpy` of a message whose ``format`` is already parsed (``fmt``)."""
     data = _data_as_uint8(get_field(msg, "data"), "CompressedImage.data")
     if data.size == 0:
         raise ImageDecodeError("CompressedImage.data is empty")
+    size = encoded_image_size(data)
+    if size is not None and size[0] * size[1] > max_pixels:
+        raise ImageDecodeError(
+            f"CompressedImage header claims {size[0]}x{size[1]} pixels ({data.size} bytes of data), more than "
+            f"{max_pixels}: not decoded"
+        )
     try:
         pixels = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
     except cv2.error as exc:  # e.g. a header claiming more pixels than OpenCV accepts
@@ -105,16 +144,16 @@ def _decode(msg: object, fmt: CompressedFormat) -> npt.NDArray[np.uint8] | npt.N
     return pixels  # type: ignore[return-value]
 
 
-def compressed_image_to_mono8_or_bgr8(msg: object) -> UInt8Array:
+def compressed_image_to_mono8_or_bgr8(msg: object, max_pixels: int = MAX_DECODED_PIXELS) -> UInt8Array:
     """The pipeline's input from a CompressedImage, as :func:`msg_adapters.image_to_mono8_or_bgr8` for Image:
     ``(H, W)`` uint8 for gray, ``(H, W, 3)`` uint8 BGR for colour.
 
     16-bit pixels keep their high byte (``value >> 8``); alpha is dropped; a one-channel image whose raw encoding is
     a Bayer pattern (``"bayer_rggb8; png compressed "``, or ``bayer_*16`` after keeping the high byte) is demosaiced
-    to BGR.
+    to BGR. ``max_pixels``: as :func:`compressed_image_to_numpy`.
     """
     fmt = parse_compressed_format(get_field(msg, "format"))
-    pixels = _decode(msg, fmt)
+    pixels = _decode(msg, fmt, max_pixels)
     gray8: UInt8Array = (pixels >> 8).astype(np.uint8) if pixels.dtype == np.uint16 else pixels  # type: ignore[assignment]
     if gray8.ndim == 2:
         bayer = fmt.source_encoding[:-2] + "8" if fmt.source_encoding.endswith("16") else fmt.source_encoding

@@ -437,29 +437,36 @@ class TartanVONode(Node):
         """Motion stage of one pair, then (in order, under the state lock) its publication."""
         estimate: MotionEstimate = self._guarded(lambda: self._session.estimate(job.pair), job.generation)
         with self._state_lock:  # counted and published under the lock: "processed" means its outputs are out
-            self._stats.processed(estimate.inference_ms)
             if job.generation != self._generation:
+                self._stats.processed(estimate.inference_ms)
                 return  # reset (service or failure) while the pair was in flight: not part of the new trajectory
             try:
                 self._publish_motion(estimate, job.step_m, job.dt_ns, job.stamp_ns)
             except FrameRejected:
-                raise
+                raise  # counted as its drop reason, not as processed
             except Exception:
                 if self.context.ok():
                     raise
                 # the context was shut down (SIGINT) while the pair was in flight: nowhere to publish, not a drop
+            self._stats.processed(estimate.inference_ms)
 
     def _publish_motion(self, est: MotionEstimate, step_m: float, dt_ns: int, stamp_ns: int) -> None:
-        """Integrate one step; publish odom/pose/path/TF only if everything is finite (else roll back)."""
+        """Integrate one step; publish odom/pose/path/TF only if everything is finite. The state (pose, covariance)
+        changes only once everything is computed and finite: any failure before leaves it as it was."""
         dt_s = dt_ns * 1e-9
         previous = self._integrator.T_odom_base.copy()
-        T_odom_base, delta = self._integrator.step(est.T_prev_curr, step_m)
-        k = inflation(est.texture_fraction, est.flow_median_px, est.epipolar_residual_px, est.translation_norm_raw)
-        step_cov = step_covariance(self._cov, step_m, k)
-        twist_cov = twist_covariance(step_cov, dt_s)
-        pose_cov = propagate_pose_covariance(self._pose_cov, previous[:3, :3], delta[:3, 3], step_cov)
-        linear, angular = body_twist_from_step(delta, dt_s)
-        if not all(np.all(np.isfinite(a)) for a in (T_odom_base, linear, angular, pose_cov, twist_cov)):
+        try:
+            T_odom_base, delta = self._integrator.step(est.T_prev_curr, step_m)
+            k = inflation(est.texture_fraction, est.flow_median_px, est.epipolar_residual_px, est.translation_norm_raw)
+            step_cov = step_covariance(self._cov, step_m, k)
+            twist_cov = twist_covariance(step_cov, dt_s)
+            pose_cov = propagate_pose_covariance(self._pose_cov, previous[:3, :3], delta[:3, 3], step_cov)
+            linear, angular = body_twist_from_step(delta, dt_s)
+            finite = all(np.all(np.isfinite(a)) for a in (T_odom_base, linear, angular, pose_cov, twist_cov))
+        except BaseException:
+            self._integrator.T_odom_base = previous
+            raise
+        if not finite:
             self._integrator.T_odom_base = previous
             raise FrameRejected("non_finite_output", "pose, twist or covariance not finite: step discarded")
         self._pose_cov = pose_cov

@@ -50,14 +50,15 @@ class CovarianceParams:
 
 
 def inflation(texture_fraction: float, flow_median_px: float, epipolar_residual_px: float, translation_norm_raw: float) -> float:
-    """Reliability inflation factor ``k`` in [1, K_MAX]; non-finite cues give K_MAX."""
+    """Reliability inflation factor ``k`` in [1, K_MAX]; non-finite cues give K_MAX, and so do cues so large that a
+    factor alone reaches it (each factor is capped before the squares and the product: no overflow)."""
     cues = (texture_fraction, flow_median_px, epipolar_residual_px, translation_norm_raw)
     if not all(np.isfinite(c) for c in cues):
         return K_MAX
-    k_texture = max(1.0, TEXTURE_REF / max(texture_fraction, 1e-3))
-    k_flow = 1.0 + (max(0.0, flow_median_px - FLOW_REF_PX) / FLOW_REF_PX) ** 2
-    k_epipolar = 1.0 + (max(0.0, epipolar_residual_px) / EPIPOLAR_REF_PX) ** 2
-    k_norm = max(1.0, NORM_REF / max(translation_norm_raw, 1e-6))
+    k_texture = min(K_MAX, max(1.0, TEXTURE_REF / max(texture_fraction, 1e-3)))
+    k_flow = 1.0 + min(K_MAX, max(0.0, flow_median_px - FLOW_REF_PX) / FLOW_REF_PX) ** 2
+    k_epipolar = 1.0 + min(K_MAX, max(0.0, epipolar_residual_px) / EPIPOLAR_REF_PX) ** 2
+    k_norm = min(K_MAX, max(1.0, NORM_REF / max(translation_norm_raw, 1e-6)))
     return float(min(K_MAX, k_texture * k_flow * k_epipolar * k_norm))
 
 

@@ -108,10 +108,10 @@ PARAMS: Tuple[ParamSpec, ...] = (
               read_only=False, float_range=(0.001, 3600.0)),
     ParamSpec("cov_translation_rel", 0.05, "Per-step translation std as a fraction of the step length",
               read_only=False, float_range=(0.0, 100.0)),
-    ParamSpec("cov_translation_floor_m", 0.001, "Per-step translation std floor (m, or units without scale)",
-              read_only=False, float_range=(0.0, 100.0)),
-    ParamSpec("cov_rotation_rad", 0.002, "Per-step rotation std (rad) of a reliable frame",
-              read_only=False, float_range=(0.0, math.pi)),
+    ParamSpec("cov_translation_floor_m", 0.001, "Per-step translation std floor (m, or units without scale; > 0: a "
+              "zero covariance would claim a perfect step)", read_only=False, float_range=(1e-6, 100.0)),
+    ParamSpec("cov_rotation_rad", 0.002, "Per-step rotation std (rad) of a reliable frame (> 0: a zero covariance "
+              "would claim a perfect rotation)", read_only=False, float_range=(1e-6, math.pi)),
     ParamSpec("diagnostics_period_s", 1.0, "Period of /diagnostics (s)", float_range=(0.01, 60.0)),
 )
 SPECS: Mapping[str, ParamSpec] = {p.name: p for p in PARAMS}

@@ -29,6 +29,9 @@ from .errors import InputError
 
 NET_WIDTH, NET_HEIGHT = 640, 448
 LAYER_DOWNSCALE = 4
+MAX_UPSCALED_AREA = 16 * NET_WIDTH * NET_HEIGHT
+"""Largest image the upscaling step may make (pixels): a strip like 8000x1 would need a 3.6-million-pixel-wide
+intermediate (gigabytes) to fit 640x448; such an aspect ratio is rejected instead."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,11 @@ def network_transform(width: int, height: int) -> ImageTransform:
     if width < NET_WIDTH or height < NET_HEIGHT:
         scale = max(NET_WIDTH / width, NET_HEIGHT / height)
     rw, rh = max(NET_WIDTH, int(round(width * scale))), max(NET_HEIGHT, int(round(height * scale)))
+    if scale > 1.0 and rw * rh > MAX_UPSCALED_AREA:
+        raise InputError(
+            f"a {width}x{height} image would have to be upscaled to {rw}x{rh} to cover {NET_WIDTH}x{NET_HEIGHT}: "
+            f"aspect ratio too far from the network's (at most {MAX_UPSCALED_AREA // (NET_WIDTH * NET_HEIGHT)}x its area)"
+        )
     return ImageTransform(rw / width, rh / height, (rw - NET_WIDTH) // 2, (rh - NET_HEIGHT) // 2, rw, rh)
 
 

@@ -153,3 +153,19 @@ def test_body_twist_from_step_recovers_a_constant_body_twist(angular):
     np.testing.assert_allclose(got_linear, linear, atol=1e-5)
     if np.linalg.norm(angular) > 0.5:  # the mean velocity in the start frame is not the body twist
         assert np.linalg.norm(T[:3, 3] / dt - linear) > 0.05
+
+
+@pytest.mark.parametrize("size", [(8000, 1), (1, 2000), (20000, 1)])
+def test_strips_that_would_need_a_huge_upscale_are_rejected_before_any_allocation(size):
+    from tartanvo_ros.errors import InputError
+    from tartanvo_ros.preprocess import network_transform
+
+    with pytest.raises(InputError, match=f"a {size[0]}x{size[1]} image would have to be upscaled"):
+        network_transform(*size)
+
+
+def test_small_and_wide_images_still_fit():
+    from tartanvo_ros.preprocess import network_transform
+
+    assert network_transform(320, 240).resized_width == 640  # 2x
+    assert network_transform(640, 100).resized_height == 448  # 4.48x: 2867x448, within the bound

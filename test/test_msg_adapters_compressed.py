@@ -192,8 +192,10 @@ def test_png_header_claiming_a_huge_image_raises_decode_error(msg_type: Any) -> 
     png = bytearray(_encoded(np.zeros((4, 4), np.uint8), ".png"))
     png[16:24] = struct.pack(">II", 100_000, 100_000)  # IHDR width, height
     png[29:33] = struct.pack(">I", zlib.crc32(bytes(png[12:29])))  # IHDR CRC over type + data
-    with pytest.raises(ImageDecodeError, match="cannot be decoded"):
+    with pytest.raises(ImageDecodeError, match="claims 100000x100000 pixels"):  # our header check
         msg_adapters.compressed_image_to_mono8_or_bgr8(_raw_msg(msg_type, "png", bytes(png)))
+    with pytest.raises(ImageDecodeError, match="cannot be decoded"):  # without it, OpenCV's own limit
+        msg_adapters.compressed_image_to_mono8_or_bgr8(_raw_msg(msg_type, "png", bytes(png)), max_pixels=10**11)
 
 
 def test_depth_stream_is_unsupported_not_decoded(msg_type: Any) -> None:
@@ -245,3 +247,29 @@ def test_builder_takes_header_or_stamp_not_both() -> None:
 def test_transport_topics_resolve_to_their_base(topic: str, base: str, rectified: bool) -> None:
     assert msg_adapters.base_image_topic(topic) == base
     assert msg_adapters.is_rectified_topic(topic) is rectified
+
+
+@pytest.mark.parametrize("codec", ["png", "jpeg"])
+@pytest.mark.parametrize("shape", [(48, 64), (480, 752, 3), (1, 7)])
+def test_encoded_image_size_reads_the_header(codec, shape):
+    from msg_adapters.compressed import encoded_image_size
+
+    rng = np.random.default_rng(0)
+    pixels = rng.integers(0, 256, shape, dtype=np.uint8)
+    ok, buf = cv2.imencode(".png" if codec == "png" else ".jpg", pixels)
+    assert ok and encoded_image_size(buf.ravel()) == (shape[1], shape[0])
+    assert encoded_image_size(b"not an image") is None and encoded_image_size(b"\xff\xd8\xff") is None
+
+
+def test_a_header_claiming_a_huge_image_is_rejected_before_decoding(msg_type):
+    """A few bytes claiming 30000x30000 (2.6 GB decoded with OpenCV's default limit) are refused from the header."""
+    from msg_adapters.compressed import MAX_DECODED_PIXELS
+
+    data = bytearray(_encoded(np.zeros((8, 8), np.uint8), ".png"))
+    data[16:24] = (30000).to_bytes(4, "big") + (30000).to_bytes(4, "big")  # IHDR width, height
+    with pytest.raises(ImageDecodeError, match=f"claims 30000x30000 pixels .* more than {MAX_DECODED_PIXELS}: not decoded"):
+        msg_adapters.compressed_image_to_mono8_or_bgr8(_raw_msg(msg_type, "mono8; png compressed ", bytes(data)))
+    small = _raw_msg(msg_type, "png", _encoded(np.zeros((8, 8), np.uint8), ".png"))
+    with pytest.raises(ImageDecodeError, match="claims 8x8 pixels"):
+        msg_adapters.compressed_image_to_mono8_or_bgr8(small, max_pixels=63)
+    assert msg_adapters.compressed_image_to_mono8_or_bgr8(small, max_pixels=64).shape == (8, 8)

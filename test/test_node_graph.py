@@ -431,6 +431,34 @@ def test_model_failure_and_non_finite_output_publish_nothing(make_graph, frames)
         assert_finite_odometry(m)
 
 
+def test_a_failure_while_publishing_leaves_the_trajectory_and_counts_once(make_graph, frames, monkeypatch):
+    """A step that fails after it was integrated (here: the covariance model raises) is rolled back: the next
+    published pose is one step from the last published one; the frame counts as one drop, not also as processed."""
+    import tartanvo_ros.node as node_module
+
+    g = make_graph({"scale_source": "fixed", "fixed_step_m": 0.1})
+    run_frames(g, frames[:3])
+    real = node_module.inflation
+    calls = {"n": 0}
+
+    def failing_once(*args):
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise OverflowError("simulated")
+        return real(*args)
+
+    monkeypatch.setattr(node_module, "inflation", failing_once)
+    run_frames(g, frames[3:5], start=3, received_before=3)
+    odom = wait_odom(g, 3)
+    assert [stamp_of(m) for m in odom] == [T0_NS + i * DT_NS for i in (1, 2, 4)]
+    positions = [np.array([m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z]) for m in odom]
+    assert np.linalg.norm(positions[0]) == pytest.approx(0.1)
+    for a, b in zip(positions, positions[1:]):
+        assert np.linalg.norm(b - a) == pytest.approx(0.1)  # the failed step is not in the chain
+    snap = g.node._stats.snapshot(time.monotonic())
+    assert snap.drops["internal_error"] == 1 and snap.processed + sum(snap.drops.values()) == snap.received == 5
+
+
 def test_scale_topic_bad_and_missing_values(make_graph, frames):
     from std_msgs.msg import Float32
 

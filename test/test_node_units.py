@@ -101,6 +101,8 @@ def test_inflation_is_one_for_a_good_frame_and_grows_with_each_cue():
         assert inflation(**{**GOOD, cue: bad * (0.5 if cue in ("texture_fraction", "translation_norm_raw") else 2)}) > worse, cue
     assert inflation(0.0, 1e9, 1e9, 0.0) == K_MAX
     assert inflation(float("nan"), 1.0, 1.0, 1.0) == K_MAX
+    assert inflation(**{**GOOD, "epipolar_residual_px": 1e300}) == K_MAX  # huge but finite: no OverflowError
+    assert inflation(**{**GOOD, "flow_median_px": 1e300}) == K_MAX
 
 
 def test_step_and_twist_covariance_follow_the_formula():
