@@ -4,14 +4,24 @@
 - ``fixed``: ``fixed_step_m`` per frame, or ``fixed_speed_mps * dt``;
 - ``topic``: the latest ``std_msgs/Float32`` (metres of this step, as the original ROS 1 node), if it was
   received less than ``timeout_ns`` ago (receive time, ``time.monotonic_ns``);
-- ``odometry``: ``|linear velocity|`` of the latest Odometry/TwistStamped times dt, if its stamp is within
-  ``timeout_ns`` of the image stamp.
+- ``odometry``: the distance travelled between the two frames' stamps by the speed ``|linear velocity|`` of the
+  Odometry/TwistStamped messages (``SPEED_HISTORY`` kept, by stamp; the speed interpolated linearly between them and
+  held beyond them, integrated over the interval), if a speed sample lies within ``timeout_ns`` of the image stamp.
+  Matching by stamp, not taking the latest message, keeps the scale right when the frame was processed late (a
+  slow matcher, a queue) and when a step spans dropped frames.
 """
 from __future__ import annotations
 
+import bisect
 import math
-from dataclasses import dataclass
-from typing import Optional, Tuple
+import threading
+from dataclasses import dataclass, field
+from typing import List, Optional, Tuple
+
+import numpy as np
+
+SPEED_HISTORY = 2000
+"""Speed samples kept (by stamp): 20 s of a 100 Hz odometry topic."""
 
 from .errors import TartanVOError
 
@@ -31,7 +41,9 @@ class ScaleSource:
     fixed_step_m: float = 0.0
     timeout_ns: int = 500_000_000
     _topic: Optional[Tuple[float, int]] = None
-    _speed: Optional[Tuple[float, int]] = None
+    _speed_stamps: List[int] = field(default_factory=list)
+    _speeds: List[float] = field(default_factory=list)
+    _speed_lock: threading.Lock = field(default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -56,7 +68,15 @@ class ScaleSource:
         speed = math.sqrt(sum(v * v for v in linear_xyz))
         if not math.isfinite(speed):
             return f"speed |{list(linear_xyz)}| m/s is not finite"
-        self._speed = (speed, int(stamp_ns))
+        with self._speed_lock:
+            i = bisect.bisect_right(self._speed_stamps, int(stamp_ns))
+            if i and self._speed_stamps[i - 1] == int(stamp_ns):  # a repeated stamp: the newer value
+                self._speeds[i - 1] = speed
+                return None
+            self._speed_stamps.insert(i, int(stamp_ns))
+            self._speeds.insert(i, speed)
+            if len(self._speeds) > SPEED_HISTORY:
+                del self._speed_stamps[0], self._speeds[0]
         return None
 
     def step_m(self, dt_ns: int, image_stamp_ns: int, now_ns: int) -> float:
@@ -72,9 +92,16 @@ class ScaleSource:
             if now_ns - topic[1] > self.timeout_ns:
                 raise ScaleUnavailable(f"last scale message is {(now_ns - topic[1]) * 1e-9:.3f} s old")
             return topic[0]
-        speed = self._speed
-        if speed is None:
+        with self._speed_lock:
+            stamps = np.asarray(self._speed_stamps, dtype=np.int64)
+            speeds = np.asarray(self._speeds, dtype=np.float64)
+        if not len(stamps):
             raise ScaleUnavailable("no message on the speed topic yet")
-        if abs(image_stamp_ns - speed[1]) > self.timeout_ns:
-            raise ScaleUnavailable(f"speed stamp is {(image_stamp_ns - speed[1]) * 1e-9:+.3f} s from the image stamp")
-        return speed[0] * dt_ns * 1e-9
+        nearest = int(stamps[np.argmin(np.abs(stamps - image_stamp_ns))])
+        if abs(image_stamp_ns - nearest) > self.timeout_ns:
+            raise ScaleUnavailable(f"nearest speed stamp is {(image_stamp_ns - nearest) * 1e-9:+.3f} s from the image stamp")
+        start = image_stamp_ns - dt_ns
+        inside = stamps[(stamps > start) & (stamps < image_stamp_ns)]
+        t = np.concatenate(([start], inside, [image_stamp_ns])).astype(np.float64)
+        v = np.interp(t, stamps.astype(np.float64), speeds)
+        return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(t)) * 1e-9)

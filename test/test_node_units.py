@@ -226,6 +226,22 @@ def test_scale_sources():
         odo.step_m(10**8, 2 * 10**9, 0)
 
 
+def test_odometry_scale_integrates_the_speed_over_the_frame_interval_by_stamp():
+    """The step is the distance travelled between the two image stamps, from the speed samples around them: a frame
+    processed late (newer speed messages already in) or a step over dropped frames gets its own interval's speed."""
+    s = 10**9
+    odo = ScaleSource("odometry", timeout_ns=2 * 10**8)
+    for t_s, v in [(3.0, 9.0), (0.0, 1.0), (1.0, 3.0), (2.0, 3.0)]:  # out of order: kept sorted by stamp
+        assert odo.set_speed((v, 0.0, 0.0), int(t_s * s)) is None
+    assert odo.step_m(s // 2, s, 0) == pytest.approx(0.5 * (2.0 + 3.0) / 2)  # 0.5 -> 1.0 s: 2 -> 3 m/s
+    assert odo.step_m(2 * s, 2 * s, 0) == pytest.approx(0.5 * (1 + 3) + 3.0)  # 0 -> 2 s over two samples' segments
+    assert odo.step_m(s // 10, 3 * s, 0) == pytest.approx(0.1 * (9.0 - 0.3))  # 2.9 -> 3.0 s: 8.4 -> 9 m/s
+    with pytest.raises(ScaleUnavailable, match=r"nearest speed stamp is \+0.500 s from the image stamp"):
+        odo.step_m(s // 10, int(3.5 * s), 0)
+    odo.set_speed((5.0, 0.0, 0.0), 3 * s)  # a repeated stamp replaces its value
+    assert odo.step_m(s // 10, 3 * s, 0) == pytest.approx(0.1 * (5.0 + 4.8) / 2)
+
+
 def test_odometry_speed_with_a_non_finite_magnitude_is_rejected():
     odo = ScaleSource("odometry", timeout_ns=10**9)
     assert odo.set_speed((1.0, 0.0, 0.0), 0) is None
