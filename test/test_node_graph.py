@@ -546,7 +546,7 @@ def test_scale_from_wheel_odometry_speed_times_dt(make_graph, frames, kind):
     twist = speed.twist.twist if kind == "odometry" else speed.twist
     twist.linear.x = 2.0  # m/s
     pub.publish(speed)
-    wait_until(lambda: g.node._scale._speed is not None, 5.0, "the speed message")
+    wait_until(lambda: len(g.node._scale._speeds) == 1, 5.0, "the speed message")
     run_frames(g, frames[1:2], start=1, received_before=1)
     p = wait_odom(g, 1)[0].pose.pose.position
     assert np.linalg.norm([p.x, p.y, p.z]) == pytest.approx(0.2, abs=1e-6)  # 2 m/s * 0.1 s
