@@ -260,3 +260,14 @@ def test_a_fresh_run_in_an_old_folder_starts_a_new_history(smoke_config: Path, o
     (Path(run.out_dir) / "resume.pt").unlink()  # the next call is a fresh run in the same folder
     train(run)
     assert (Path(run.out_dir) / "history.jsonl").read_text().count("\n") == history.count("\n")
+
+
+def test_history_trim_keeps_records_up_to_the_step_and_drops_a_line_cut_short(tmp_path: Path) -> None:
+    from tartanvo_ros.training.trainer import _trim_history
+
+    path = tmp_path / "history.jsonl"
+    path.write_text('{"step": 200, "val_loss": 1.0}\n{"step": 400, "val_loss": 0.9}\n{"step": 60')
+    _trim_history(path, 200)
+    assert path.read_text() == '{"step": 200, "val_loss": 1.0}\n'
+    _trim_history(path, 0)
+    assert path.read_text() == ""

@@ -162,7 +162,14 @@ def _trim_history(path: Path, step: int) -> None:
     or a resume after a crash between a record and its resume state, appends no stale or duplicate lines."""
     if not path.exists():
         return
-    kept = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line)["step"] <= step]
+    kept = []
+    for line in path.read_text().splitlines():
+        try:
+            record_step = json.loads(line)["step"]
+        except (ValueError, KeyError, TypeError):  # a line cut short by a crash, or not a record: dropped
+            continue
+        if record_step <= step:
+            kept.append(line)
     path.write_text("".join(line + "\n" for line in kept))
 
 
