@@ -82,10 +82,11 @@ def parse_compressed_format(fmt: object) -> CompressedFormat:
 def encoded_image_size(data: bytes | UInt8Array) -> tuple[int, int] | None:
     """``(width, height)`` from a PNG's ``IHDR`` or a JPEG's start-of-frame header, without decoding; ``None`` for
     other data (another codec, or no such header in it)."""
-    head = bytes(data[:65536])  # headers come first; a JPEG's frame header follows its tables
-    if head.startswith(_PNG_SIGNATURE) and head[12:16] == b"IHDR" and len(head) >= 24:
+    # No copy; a JPEG's frame header may follow any amount of APPn data, so the segments are walked by their lengths.
+    head = np.ascontiguousarray(data, dtype=np.uint8).reshape(-1).data if isinstance(data, np.ndarray) else memoryview(data)
+    if bytes(head[:8]) == _PNG_SIGNATURE and bytes(head[12:16]) == b"IHDR" and len(head) >= 24:
         return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
-    if not head.startswith(b"\xff\xd8"):
+    if bytes(head[:2]) != b"\xff\xd8":
         return None
     i = 2
     while i + 4 <= len(head):

@@ -16,7 +16,7 @@ import torch
 
 from .errors import TartanVOError
 
-_DEVICE_RE = re.compile(r"^(cpu|cuda)(?::(\d+))?$")
+_DEVICE_RE = re.compile(r"(cpu|cuda)(?::(\d+))?")
 
 
 class DeviceError(TartanVOError, ValueError):
@@ -26,7 +26,7 @@ class DeviceError(TartanVOError, ValueError):
 def resolve_device(device: Union[str, torch.device]) -> torch.device:
     """The ``torch.device`` named ``device`` (``cpu``, ``cuda``, ``cuda:N``); ``DeviceError`` if it is not here."""
     name = str(device)
-    match = _DEVICE_RE.match(name)
+    match = _DEVICE_RE.fullmatch(name)
     if match is None:
         raise DeviceError(f"device {name!r} must be 'cpu', 'cuda' or 'cuda:N'")
     if match.group(1) == "cpu":

@@ -20,10 +20,10 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
+from .errors import TartanVOError
+
 SPEED_HISTORY = 2000
 """Speed samples kept (by stamp): 20 s of a 100 Hz odometry topic."""
-
-from .errors import TartanVOError
 
 MODES = ("none", "fixed", "topic", "odometry")
 
@@ -34,7 +34,8 @@ class ScaleUnavailable(TartanVOError):
 
 @dataclass
 class ScaleSource:
-    """Step length in metres for a frame pair; thread-safe enough for one writer and one reader (atomic tuples)."""
+    """Step length in metres for a frame pair; one writer (the executor) and one reader (the matching thread): the topic
+    scale is an atomic tuple, the speed history is guarded by a lock."""
 
     mode: str
     fixed_speed_mps: float = 0.0
@@ -69,6 +70,9 @@ class ScaleSource:
         if not math.isfinite(speed):
             return f"speed |{list(linear_xyz)}| m/s is not finite"
         with self._speed_lock:
+            if self._speed_stamps and int(stamp_ns) < self._speed_stamps[-1] - self.timeout_ns:
+                self._speed_stamps.clear()  # the clock jumped back (a looped bag, a restarted clock): a new history
+                self._speeds.clear()
             i = bisect.bisect_right(self._speed_stamps, int(stamp_ns))
             if i and self._speed_stamps[i - 1] == int(stamp_ns):  # a repeated stamp: the newer value
                 self._speeds[i - 1] = speed

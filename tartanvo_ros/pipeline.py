@@ -70,6 +70,8 @@ class _Frame:
     features: Any
     gray: Optional[npt.NDArray[np.uint8]]
     """The 640x448 grayscale network image, kept when the motion stage refines (the next pair's flow noise)."""
+    intrinsics: Intrinsics
+    """The frame's intrinsics and size: a frame is paired only with a previous frame of the same."""
 
 
 @dataclass(frozen=True)
@@ -222,13 +224,10 @@ class VOSession:
         return self._prev is not None
 
     def _prepare_geometry(self, k: Intrinsics, width: int, height: int) -> None:
-        """Crop/resize and intrinsics layer for this frame's size and ``k``; a change restarts pairing (no pair spans
-        two image sizes or two sets of intrinsics)."""
+        """Crop/resize and intrinsics layer for this frame's size and ``k`` (``admit`` restarts pairing when they
+        differ from the previous frame's)."""
         if (k.width, k.height) != (width, height):
             raise InputError(f"image is {width}x{height} but the intrinsics are for {k.width}x{k.height}")
-        if self._prev is not None and self._layer_key is not None and self._layer_key != k:
-            LOG.info("camera intrinsics or image size changed (%s -> %s): pairing restarts", self._layer_key, k)
-            self._prev = None
         if self._transform_key != (width, height):
             self._transform = network_transform(width, height)
             self._transform_key = (width, height)
@@ -273,7 +272,8 @@ class VOSession:
     def admit(self, image: npt.NDArray[np.uint8], stamp_ns: int, k: Intrinsics) -> Optional[PendingPair]:
         """Check and prepare an (H, W) gray or (H, W, 3) BGR frame, encode it and pair it with the previous frame.
 
-        Returns ``None`` for a first frame (or a restart after a gap). Raises ``InputError`` for an unusable frame
+        Returns ``None`` for a first frame (or a restart: after a gap, or when the intrinsics or the image size differ
+        from the previous frame's). Raises ``InputError`` for an unusable frame
         (image, stamp, size) and then leaves the state as it was; otherwise the frame becomes the previous frame
         of the next call, whatever later becomes of this pair's motion.
         """
@@ -288,10 +288,13 @@ class VOSession:
         start = time.perf_counter()
         with torch.inference_mode():
             features, gray = self._encode(apply_transform(image, self._transform))
-        prev, self._prev = self._prev, _Frame(stamp_ns, features, gray if self.config.motion == "refined" else None)
+        prev, self._prev = self._prev, _Frame(stamp_ns, features, gray if self.config.motion == "refined" else None, k)
         if prev is None or stamp_ns - prev.stamp_ns > self.config.max_gap_ns:
             if prev is not None:
                 LOG.info("gap of %.3f s exceeds max_gap: pairing restarts", (stamp_ns - prev.stamp_ns) * 1e-9)
+            return None
+        if prev.intrinsics != k:  # no pair spans two image sizes or two sets of intrinsics
+            LOG.info("camera intrinsics or image size changed (%s -> %s): pairing restarts", prev.intrinsics, k)
             return None
         return PendingPair(stamp_ns, prev.features, features, gray, prev.gray, self._net_intrinsics, self._layer,
                            (time.perf_counter() - start) * 1e3)

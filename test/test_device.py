@@ -41,3 +41,8 @@ def test_cuda_fp32_is_full_fp32(monkeypatch):
         assert torch.backends.cudnn.allow_tf32 is False and torch.get_float32_matmul_precision() == "highest"
     finally:
         torch.set_float32_matmul_precision(precision)
+
+
+def test_a_trailing_newline_is_not_a_device_name():
+    with pytest.raises(DeviceError, match="must be"):
+        resolve_device("cpu\n")

@@ -273,3 +273,14 @@ def test_a_header_claiming_a_huge_image_is_rejected_before_decoding(msg_type):
     with pytest.raises(ImageDecodeError, match="claims 8x8 pixels"):
         msg_adapters.compressed_image_to_mono8_or_bgr8(small, max_pixels=63)
     assert msg_adapters.compressed_image_to_mono8_or_bgr8(small, max_pixels=64).shape == (8, 8)
+
+
+def test_a_jpeg_frame_header_after_long_app_segments_is_still_read():
+    """The bound cannot be bypassed by putting > 64 KiB of APPn data before the frame header."""
+    from msg_adapters.compressed import encoded_image_size
+
+    jpeg = _encoded(np.zeros((16, 24), np.uint8), ".jpg")
+    app = b"".join(b"\xff\xe1" + (65535).to_bytes(2, "big") + bytes(65533) for _ in range(3))  # 3 x 64 KiB APP1
+    padded = jpeg[:2] + app + jpeg[2:]
+    assert encoded_image_size(np.frombuffer(padded, np.uint8)) == (24, 16)
+    assert encoded_image_size(padded[: len(app) // 2]) is None  # cut inside the APP data: no frame header

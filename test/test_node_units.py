@@ -230,14 +230,14 @@ def test_odometry_scale_integrates_the_speed_over_the_frame_interval_by_stamp():
     """The step is the distance travelled between the two image stamps, from the speed samples around them: a frame
     processed late (newer speed messages already in) or a step over dropped frames gets its own interval's speed."""
     s = 10**9
-    odo = ScaleSource("odometry", timeout_ns=2 * 10**8)
-    for t_s, v in [(3.0, 9.0), (0.0, 1.0), (1.0, 3.0), (2.0, 3.0)]:  # out of order: kept sorted by stamp
+    odo = ScaleSource("odometry", timeout_ns=2 * s)
+    for t_s, v in [(1.0, 3.0), (0.0, 1.0), (3.0, 9.0), (2.0, 3.0)]:  # out of order (within the timeout): kept sorted
         assert odo.set_speed((v, 0.0, 0.0), int(t_s * s)) is None
     assert odo.step_m(s // 2, s, 0) == pytest.approx(0.5 * (2.0 + 3.0) / 2)  # 0.5 -> 1.0 s: 2 -> 3 m/s
     assert odo.step_m(2 * s, 2 * s, 0) == pytest.approx(0.5 * (1 + 3) + 3.0)  # 0 -> 2 s over two samples' segments
     assert odo.step_m(s // 10, 3 * s, 0) == pytest.approx(0.1 * (9.0 - 0.3))  # 2.9 -> 3.0 s: 8.4 -> 9 m/s
-    with pytest.raises(ScaleUnavailable, match=r"nearest speed stamp is \+0.500 s from the image stamp"):
-        odo.step_m(s // 10, int(3.5 * s), 0)
+    with pytest.raises(ScaleUnavailable, match=r"nearest speed stamp is \+2.500 s from the image stamp"):
+        odo.step_m(s // 10, int(5.5 * s), 0)
     odo.set_speed((5.0, 0.0, 0.0), 3 * s)  # a repeated stamp replaces its value
     assert odo.step_m(s // 10, 3 * s, 0) == pytest.approx(0.1 * (5.0 + 4.8) / 2)
 
@@ -368,3 +368,17 @@ def test_compressed_topic_appends_the_transport_name():
     assert compressed_topic("/image") == "/image/compressed"
     assert CameraState("auto", compressed_topic("/cam/infra1/image_rect_raw"), None).already_rectified
     assert not CameraState("auto", compressed_topic("/cam0/image_raw"), None).already_rectified
+
+
+def test_speed_history_starts_again_after_the_clock_jumps_back():
+    """A looped bag or a restarted clock: the samples after the jump are kept (not evicted as the oldest)."""
+    from tartanvo_ros.node_scale import SPEED_HISTORY
+
+    s = 10**9
+    odo = ScaleSource("odometry", timeout_ns=2 * 10**8)
+    for i in range(SPEED_HISTORY + 10):
+        odo.set_speed((1.0, 0.0, 0.0), 100 * s + i * 10**7)
+    for i in range(50):
+        odo.set_speed((2.0, 0.0, 0.0), i * 10**7)
+    assert len(odo._speeds) == 50
+    assert odo.step_m(10**8, 4 * 10**8, 0) == pytest.approx(0.2)

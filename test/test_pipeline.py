@@ -369,3 +369,13 @@ def test_a_dis_model_can_be_deep_copied_and_pickled(random_model):
     pair = ([img], [np.ascontiguousarray(np.roll(img, 2, axis=1))])
     flows = [m.flowNet.decode(*pair) for m in (random_model, copy.deepcopy(random_model), pickle.loads(pickle.dumps(random_model)))]
     assert torch.equal(flows[0], flows[1]) and torch.equal(flows[0], flows[2])
+
+
+def test_a_rejected_frame_between_two_good_ones_keeps_their_pair(random_model):
+    """An unusable frame (here a strip that cannot be upscaled to 640x448) leaves the state as it was."""
+    session = VOSession(random_model)
+    img = textured()
+    assert session.process(img, 0, K752) is None
+    with pytest.raises(InputError, match="upscaled"):
+        session.process(np.zeros((1, 8000, 3), np.uint8), 50_000_000, Intrinsics(250.0, 250.0, 3999.5, 0.0, 8000, 1))
+    assert session.process(np.roll(img, 2, axis=1), 100_000_000, K752) is not None

@@ -89,7 +89,11 @@ def _replace(stage: Path, out: Path) -> None:
             os.replace(stage, out)
             return
         old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        os.replace(out, old / "previous")
+        try:
+            os.replace(out, old / "previous")
+        except OSError:
+            shutil.rmtree(old, ignore_errors=True)
+            raise
         try:
             os.replace(stage, out)
         except OSError:

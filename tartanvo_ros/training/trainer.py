@@ -165,11 +165,10 @@ def _trim_history(path: Path, step: int) -> None:
     kept = []
     for line in path.read_text().splitlines():
         try:
-            record_step = json.loads(line)["step"]
+            if int(json.loads(line)["step"]) <= step:
+                kept.append(line)
         except (ValueError, KeyError, TypeError):  # a line cut short by a crash, or not a record: dropped
             continue
-        if record_step <= step:
-            kept.append(line)
     path.write_text("".join(line + "\n" for line in kept))
 
 
