@@ -284,3 +284,54 @@ def test_a_jpeg_frame_header_after_long_app_segments_is_still_read():
     padded = jpeg[:2] + app + jpeg[2:]
     assert encoded_image_size(np.frombuffer(padded, np.uint8)) == (24, 16)
     assert encoded_image_size(padded[: len(app) // 2]) is None  # cut inside the APP data: no frame header
+
+
+def _mutated_images() -> Any:
+    """Valid PNG/JPEG bytes of small gray/colour/16-bit images, then truncated, bit-flipped or with a patched header."""
+    from hypothesis import strategies as st
+
+    @st.composite
+    def build(draw: Any) -> bytes:
+        h, w = draw(st.integers(1, 12)), draw(st.integers(1, 12))
+        kind = draw(st.sampled_from(["gray", "bgr", "bgra", "gray16"]))
+        ext = draw(st.sampled_from([".png", ".jpg"])) if kind in ("gray", "bgr") else ".png"
+        shape = {"gray": (h, w), "bgr": (h, w, 3), "bgra": (h, w, 4), "gray16": (h, w)}[kind]
+        dtype = np.uint16 if kind == "gray16" else np.uint8
+        pixels = np.random.default_rng(draw(st.integers(0, 1000))).integers(0, 255, shape).astype(dtype)
+        data = bytearray(_encoded(pixels, ext))
+        action = draw(st.sampled_from(["none", "truncate", "flip", "header"]))
+        if action == "truncate":
+            del data[draw(st.integers(0, len(data) - 1)):]
+        elif action == "flip":
+            for _ in range(draw(st.integers(1, 8))):
+                data[draw(st.integers(0, len(data) - 1))] ^= 1 << draw(st.integers(0, 7))
+        elif action == "header" and ext == ".png":
+            data[16:24] = draw(st.binary(min_size=8, max_size=8))
+        return bytes(data)
+
+    return build()
+
+
+FORMATS = ["", "png", "jpeg", "JPEG", "mono8; png compressed ", "bgr8; jpeg compressed bgr8", "rgb8; jpeg compressed rgb8",
+           "bayer_rggb8; png compressed ", "bayer_grbg16; png compressed ", "mono16; png compressed ", "16UC1; compressedDepth png",
+           "rgba8; png compressed rgba8", "a;b;c", "png compressed x y", "webp", "jpeg compressed"]
+
+
+def test_random_and_damaged_compressed_images_decode_or_raise_a_domain_error(msg_type: Any) -> None:
+    """Whatever the bytes and the format string: a (H, W) or (H, W, 3) uint8 frame, or a ``MsgAdapterError`` (which
+    the node turns into a drop), never another exception."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from msg_adapters.errors import MsgAdapterError
+
+    @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+    @given(data=st.one_of(_mutated_images(), st.binary(max_size=64)), fmt=st.one_of(st.sampled_from(FORMATS), st.text(max_size=12)))
+    def check(data: bytes, fmt: str) -> None:
+        try:
+            frame = msg_adapters.compressed_image_to_mono8_or_bgr8(_raw_msg(msg_type, fmt, data))
+        except MsgAdapterError:
+            return
+        assert frame.dtype == np.uint8 and (frame.ndim == 2 or (frame.ndim == 3 and frame.shape[2] == 3))
+
+    check()
