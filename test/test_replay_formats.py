@@ -105,6 +105,8 @@ def test_ros1_bag_with_leica_positions_scores_translation_only(recordings, tmp_p
     assert metrics["position_only"] is True
     assert metrics["rpe_rot_rmse_deg"] is None
     assert "positions only" in metrics["run"]["ground truth"]
+    written = read_tum(tmp_path / "out" / "estimate_tum.txt")  # the estimate as estimated: orientations kept
+    assert not np.allclose(written.poses[:, :3, :3], np.eye(3))
 
 
 def test_leica_rejects_an_offset(recordings, tmp_path):

@@ -109,6 +109,7 @@ def score(
         raise NoOverlapError(f"no time overlap with the ground truth ({config.describe()}); {spans}")
     if len(est) < MIN_POSES:
         raise NoOverlapError(f"too few poses: {len(est)} associated with the ground truth ({config.describe()}); {spans}")
+    associated = est  # written out as estimated (with its orientations); scored without them for position-only truth
     if gt.position_only:
         est, ref = _without_rotation(est), _without_rotation(ref)
     total = len(estimate) if frames_total is None else frames_total
@@ -130,7 +131,7 @@ def score(
     metrics["interpolation_max_gap_s"] = config.max_gap_ns * 1e-9 if config.mode == "interpolate" else None
     if gt.position_only:
         metrics.update(_translation_only(evaluation))
-    return Scored(evaluation, metrics, est, ref)
+    return Scored(evaluation, metrics, associated, ref)
 
 
 def _coverage(start: int, end: int, first: int, last: int) -> float:
