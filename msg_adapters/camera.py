@@ -73,10 +73,12 @@ MIN_FOCAL_PX = 1e-3
 
 
 def _check_focal(name: str, fx: float, fy: float, cx: float = 0.0, cy: float = 0.0) -> None:
-    """Focal lengths finite and in [``MIN_FOCAL_PX``, ``MAX_CAMERA_PARAMETER_PX``], the principal point within
-    ``MAX_CAMERA_PARAMETER_PX``."""
+    """Focal lengths finite and in [``MIN_FOCAL_PX``, ``MAX_CAMERA_PARAMETER_PX``], the principal point finite and
+    within ``MAX_CAMERA_PARAMETER_PX``."""
     if not (math.isfinite(fx) and math.isfinite(fy) and fx > 0.0 and fy > 0.0):
         raise CameraInfoError(f"{name} focal lengths must be finite and > 0, got fx={fx}, fy={fy}")
+    if not (math.isfinite(cx) and math.isfinite(cy)):
+        raise CameraInfoError(f"principal point must be finite, got cx={cx}, cy={cy}")
     if not (MIN_FOCAL_PX <= fx <= MAX_CAMERA_PARAMETER_PX and MIN_FOCAL_PX <= fy <= MAX_CAMERA_PARAMETER_PX):
         raise CameraInfoError(f"{name} focal lengths must be within [{MIN_FOCAL_PX:g}, {MAX_CAMERA_PARAMETER_PX:g}] px, "
                               f"got fx={fx}, fy={fy}")
@@ -177,8 +179,6 @@ class CameraModel:
         """Undistorted pinhole model (K = P, R = I) from intrinsics in pixels, for topics without CameraInfo."""
         values = [float(v) for v in (fx, fy, cx, cy)]
         _check_focal("intrinsics", *values)
-        if not all(math.isfinite(v) for v in values[2:]):
-            raise CameraInfoError(f"principal point must be finite, got cx={cx}, cy={cy}")
         for name, size in (("width", width), ("height", height)):
             if isinstance(size, bool) or not isinstance(size, numbers.Integral) or size <= 0:
                 raise CameraInfoError(f"{name} must be a positive integer, got {size!r}")

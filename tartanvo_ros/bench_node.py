@@ -51,9 +51,11 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
     from msg_adapters import numpy_to_image
 
     from .bench import _rendered_frames
+    from .checkpoint import default_checkpoint_path, load_checkpoint
 
     gray, k = _rendered_frames(frames)
-    compute_before_ms = _pipeline_compute_ms(gray, k, checkpoint)
+    model = load_checkpoint(checkpoint or default_checkpoint_path())  # the node's model, for the back-to-back compute
+    compute_before_ms = _pipeline_compute_ms(gray, k, model)
 
     ns = f"/tartanvo_bench_{os.getpid()}"
     args = [sys.executable, "-m", "tartanvo_ros.node", "--ros-args", "-r", f"image:={ns}/image",
@@ -132,7 +134,7 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
         node_proc.terminate()
         node_proc.wait(timeout=10)
         log.close()
-    compute_after_ms = _pipeline_compute_ms(gray, k, checkpoint)
+    compute_after_ms = _pipeline_compute_ms(gray, k, model)
     compute_ms = 0.5 * (compute_before_ms + compute_after_ms)
     ms = np.array(latencies[warmup:]) * 1e3
     return {
@@ -151,15 +153,13 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
     }
 
 
-def _pipeline_compute_ms(frames: List[np.ndarray], k: Any, checkpoint: str) -> float:
+def _pipeline_compute_ms(frames: List[np.ndarray], k: Any, model: Any) -> float:
     """Median ``VOSession.process`` time (ms) over ``frames`` in this process, with the node's model and threads."""
     import torch
 
     from .bench import _time
-    from .checkpoint import default_checkpoint_path, load_checkpoint
     from .pipeline import PipelineConfig, VOSession, recommended_torch_threads
 
-    model = load_checkpoint(checkpoint or default_checkpoint_path())
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(recommended_torch_threads(model))
     try:

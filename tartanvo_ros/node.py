@@ -462,13 +462,11 @@ class TartanVONode(Node):
             twist_cov = twist_covariance(step_cov, dt_s)
             pose_cov = propagate_pose_covariance(self._pose_cov, previous[:3, :3], delta[:3, 3], step_cov)
             linear, angular = body_twist_from_step(delta, dt_s)
-            finite = all(np.all(np.isfinite(a)) for a in (T_odom_base, linear, angular, pose_cov, twist_cov))
+            if not all(np.all(np.isfinite(a)) for a in (T_odom_base, linear, angular, pose_cov, twist_cov)):
+                raise FrameRejected("non_finite_output", "pose, twist or covariance not finite: step discarded")
         except BaseException:
             self._integrator.T_odom_base = previous
             raise
-        if not finite:
-            self._integrator.T_odom_base = previous
-            raise FrameRejected("non_finite_output", "pose, twist or covariance not finite: step discarded")
         self._pose_cov = pose_cov
         cfg = self._config
         self._odom_pub.publish(

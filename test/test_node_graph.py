@@ -405,6 +405,19 @@ def test_time_jumping_back_by_more_than_max_gap_restarts_pairing(make_graph, fra
         assert_finite_odometry(m)
 
 
+def _raise_on_first_call(exc: BaseException, then: Any) -> Any:
+    """A stand-in that raises ``exc`` on its first call and returns ``then(*args)`` on every later one."""
+    calls = {"n": 0}
+
+    def stand_in(*args: Any) -> Any:
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise exc
+        return then(*args)
+
+    return stand_in
+
+
 def test_model_failure_and_non_finite_output_publish_nothing(make_graph, frames):
     import torch
 
@@ -412,15 +425,8 @@ def test_model_failure_and_non_finite_output_publish_nothing(make_graph, frames)
     run_frames(g, frames[:2])
     model = g.node._session.model
     original = model.pose_from_flow
-    calls = {"n": 0}
-
-    def failing(*args):
-        calls["n"] += 1
-        if calls["n"] == 1:
-            raise RuntimeError("simulated CUDA out of memory")
-        return torch.full_like(original(*args), float("nan"))
-
-    model.pose_from_flow = failing
+    model.pose_from_flow = _raise_on_first_call(RuntimeError("simulated CUDA out of memory"),
+                                                lambda *args: torch.full_like(original(*args), float("nan")))
     run_frames(g, frames[2:5], start=2, received_before=2)
     assert g.counter("model_failure") == 2  # the exception, then the NaN pose (the frame after the restart pairs nothing)
     model.pose_from_flow = original
@@ -438,16 +444,7 @@ def test_a_failure_while_publishing_leaves_the_trajectory_and_counts_once(make_g
 
     g = make_graph({"scale_source": "fixed", "fixed_step_m": 0.1})
     run_frames(g, frames[:3])
-    real = node_module.inflation
-    calls = {"n": 0}
-
-    def failing_once(*args):
-        calls["n"] += 1
-        if calls["n"] == 1:
-            raise OverflowError("simulated")
-        return real(*args)
-
-    monkeypatch.setattr(node_module, "inflation", failing_once)
+    monkeypatch.setattr(node_module, "inflation", _raise_on_first_call(OverflowError("simulated"), node_module.inflation))
     run_frames(g, frames[3:5], start=3, received_before=3)
     odom = wait_odom(g, 3)
     assert [stamp_of(m) for m in odom] == [T0_NS + i * DT_NS for i in (1, 2, 4)]

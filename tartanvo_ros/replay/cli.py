@@ -51,6 +51,7 @@ NODE_DEFAULT_EST_OFFSET: tuple[float, ...] = tuple(
     round(float(v), 6) + 0.0 for v in (*_T_BASE_CAM_NODE[:3, 3], *quat_xyzw_from_matrix(_T_BASE_CAM_NODE[:3, :3]))
 )
 """``tartanvo_node``'s default ``camera_to_base`` as ``--est-offset`` values (x y z qx qy qz qw)."""
+_NODE_OFFSET_ARGS = " ".join(f"{v:g}" for v in NODE_DEFAULT_EST_OFFSET)
 
 
 class ProgressBar:
@@ -178,8 +179,7 @@ def score_parser() -> argparse.ArgumentParser:
     p.add_argument("--est-topic", help="pose topic of bag estimates (default: the only pose topic)")
     p.add_argument("--est-offset", type=float, nargs=7, metavar=("X", "Y", "Z", "QX", "QY", "QZ", "QW"),
                    help="camera pose in the estimates' body frame (T_B_C; m, quat_xyzw): T_W_C = T_W_B T_B_C; for "
-                        "tartanvo_node's /tartanvo/odom (base_link poses) its camera_to_base, by default "
-                        + " ".join(f"{v:g}" for v in NODE_DEFAULT_EST_OFFSET))
+                        "tartanvo_node's /tartanvo/odom (base_link poses) its camera_to_base, by default " + _NODE_OFFSET_ARGS)
     _gt_args(p, required=True)
     _association_args(p)
     return p
@@ -345,7 +345,7 @@ def run_score(args: argparse.Namespace) -> int:
             sys.stderr.write(
                 f"{PROG}: warning: {series.source} holds poses of frame '{series.child_frame_id}', not of the camera: "
                 "the ground truth is camera poses, so RPE is wrong unless --est-offset gives the camera's pose in it "
-                f"(tartanvo_node's default camera_to_base: --est-offset {' '.join(f'{v:g}' for v in NODE_DEFAULT_EST_OFFSET)})\n"
+                f"(tartanvo_node's default camera_to_base: --est-offset {_NODE_OFFSET_ARGS})\n"
             )
         estimates.append((check_name(name, "system"), series))
     span = image_span_ns(args.gt)  # read before the results folder is made: a corrupt recording leaves nothing
