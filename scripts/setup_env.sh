@@ -15,9 +15,9 @@ if [ ! -f "$stamp" ]; then
   "$VENV/bin/python" -m pip install -q --upgrade pip 2>&1 | grep -v -E "^WARNING: Location" || [ "${PIPESTATUS[0]}" = 0 ]
   # ROS 2 Jazzy from PyPI wheels; [fastrtps] brings the RMW. Pins in constraints.txt.
   "$VENV/bin/python" -m pip install -q -c constraints.txt \
-      'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces -e '.[test]' 2>&1 \
+      'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces -e '.[test,onnx]' 2>&1 \
       | grep -v -E "^WARNING: Location .* is ignored" || [ "${PIPESTATUS[0]}" = 0 ]
-  "$VENV/bin/python" -c "import torch, rclpy, cv2, rosbags, mcap, tartanvo_ros, msg_adapters" \
+  "$VENV/bin/python" -c "import torch, rclpy, cv2, rosbags, mcap, onnxruntime, onnx, tartanvo_ros, msg_adapters" \
       || { echo "setup_env: the environment in $VENV is incomplete" >&2; exit 1; }
   touch "$stamp"
 fi

@@ -16,13 +16,16 @@ its peak RSS is its own. Cases:
 - ``official-lockstep``: ``official-plain`` and ``official-optimised`` in two processes (same weights and frames,
   each with its own allocator setting), timed pair by pair in turn, so that a drift of the machine's speed slows
   both alike: the robust plain/optimised ratio (its table row is the optimised side).
-- ``matching-only`` / ``pose-only``: the two stages of the published network alone (640x448).
+- ``matching-only`` / ``pose-only``: the two stages of the published network alone (640x448);
+  ``pose-only-onnxruntime``: the published pose network on ONNX Runtime (``pose_backend="onnxruntime"``).
 - ``default-pipeline``: the bundled default (DIS matcher + our pose network + the default epipolar
   refinement) through ``VOSession.process`` on rendered EuRoC-like 752x480 gray frames, pre/post-processing
   included; ``default-pipeline-network``: the same with ``motion="network"`` (no refinement);
   ``default-pipeline-pipelined``: the same frames through ``pipelined`` (frames admitted in order, their flows
   computed by ``recommended_matching_workers`` threads at once, overlapping the motion stage, as the offline replay
-  runs), ms per frame = wall time / frames (throughput) over at least ``PIPELINED_MIN_FRAMES`` frames.
+  runs), ms per frame = wall time / frames (throughput) over at least ``PIPELINED_MIN_FRAMES`` frames. These run the
+  pose network as the node does (``pose_backend="auto"``: ONNX Runtime when installed; the row's ``pose_backend``);
+  a ``-torch`` suffix (``default-pipeline-torch``, ``default-pipeline-pipelined-torch``) runs it on torch.
 
 Peak RSS is read right after the timed pairs (the FLOP-counting passes and bf16's fp32 comparison run after it).
 
@@ -61,6 +64,7 @@ import torch
 from .checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 from .device import DeviceError, resolve_device
 from .network import VONet, correlation, correlation_reference
+from .network.onnx_pose import OnnxPoseNet
 from .network.pwcnet import FLOW_NORM
 from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads, use_recommended_opencv_threads
 from .preprocess import Intrinsics
@@ -208,15 +212,22 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
     elif name == "pose-only":
         flow = torch.rand(1, 2, 112, 160, device=device)
         step = lambda i: model.pose_from_flow(flow, layer)  # noqa: E731
+    elif name == "pose-only-onnxruntime":
+        flow = torch.rand(1, 2, 112, 160, device=device)
+        runner = OnnxPoseNet(model.flowPoseNet, threads=torch.get_num_threads())
+        x = torch.cat((flow, layer), dim=1).numpy()
+        step = lambda i: runner(x)  # noqa: E731
     else:
         raise ValueError(f"unknown case {name!r}")
     def count() -> Dict[str, Any]:
         # A streaming step(0) starts without a cached pyramid and encodes both frames: one encoder pass is not per pair.
         encoder = _count_gflop(lambda: model.encode(frames[0])) if name.startswith("official-optimised") else 0.0
         counts: Dict[str, Any] = {}
+        # ONNX Runtime's arithmetic is invisible to torch's counter: it runs the same network as pose-only.
+        counted = (lambda i: model.pose_from_flow(flow, layer)) if name == "pose-only-onnxruntime" else step
         for key, winograd in (("gflop_per_pair", True), ("gflop_direct_per_pair", False)):
             model.flowNet.winograd = winograd
-            counts[key] = _count_gflop(lambda: step(0)) - encoder
+            counts[key] = _count_gflop(lambda: counted(0)) - encoder
         model.flowNet.winograd = True
         if name.endswith("-bf16"):
             counts["deviation_from_fp32"] = _bf16_deviation(model, frames, layer, step)
@@ -302,7 +313,7 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
     device = resolve_device(device_name)
     result: Dict[str, Any] = {"case": name, "device": device_name, "threads": torch.get_num_threads()}
     with torch.inference_mode():
-        if name.startswith("official") or name in ("matching-only", "pose-only"):
+        if name.startswith("official") or name in ("matching-only", "pose-only", "pose-only-onnxruntime"):
             step, count = _official_step(name, repeats, device)
             times = _time(step, repeats, warmup=1, device=device)
             result["peak_rss_mb"] = _peak_rss_mb()  # before the FLOP-counting passes
@@ -317,10 +328,13 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
                 result["model"] = "architecture of the default (DIS + width-0.25 pose net), random weights: bundled file missing"
             result["threads"] = threads or recommended_torch_threads(model)
             torch.set_num_threads(result["threads"])
-            motion = "network" if name.endswith("-network") else PipelineConfig.motion
-            session = VOSession(model, PipelineConfig(device=device_name, motion=motion))
-            frames_np, k = _rendered_frames(max(repeats, PIPELINED_MIN_FRAMES) + 2 if name.endswith("-pipelined") else repeats + 2)
-            if name.endswith("-pipelined"):
+            motion = "network" if "-network" in name else PipelineConfig.motion
+            backend = "torch" if name.endswith("-torch") else PipelineConfig.pose_backend
+            session = VOSession(model, PipelineConfig(device=device_name, motion=motion, pose_backend=backend))
+            result["pose_backend"] = session.pose_backend
+            pipelined_case = "-pipelined" in name
+            frames_np, k = _rendered_frames(max(repeats, PIPELINED_MIN_FRAMES) + 2 if pipelined_case else repeats + 2)
+            if pipelined_case:
                 # as the offline replay (each case runs in its own process)
                 result["opencv_threads"] = use_recommended_opencv_threads(model)
                 times = _time_pipelined(session, frames_np, k)
@@ -330,7 +344,7 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
         else:
             raise ValueError(f"unknown case {name!r}")
     result["ms"] = times
-    if name.endswith("-pipelined"):  # one throughput figure: wall time / frames (the intervals come in bursts)
+    if "-pipelined" in name:  # one throughput figure: wall time / frames (the intervals come in bursts)
         result["ms_median"], result["ms_p90"] = times[0], None
     else:
         result["ms_median"], result["ms_p90"] = statistics.median(times), float(np.percentile(times, 90))
@@ -468,7 +482,7 @@ def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops:
         p90 = "-" if r["ms_p90"] is None else f"{r['ms_p90']:.1f}"
         memory = f"{r['peak_rss_mb']:.0f}" + (f" (GPU {r['peak_cuda_mb']:.0f})" if "peak_cuda_mb" in r else "")
         rows.append(
-            f"| {r['case']} | {r['device']} | {r['threads']} | {r['ms_median']:.1f} | {p90} | {r['fps']:.1f} | {flops} | {memory} |"
+            f"| {r['case']}{f' ({backend} pose net)' if (backend := r.get('pose_backend')) else ''} | {r['device']} | {r['threads']} | {r['ms_median']:.1f} | {p90} | {r['fps']:.1f} | {flops} | {memory} |"
         )
     return "\n".join(rows)
 

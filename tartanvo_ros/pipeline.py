@@ -28,6 +28,7 @@ from .device import resolve_device
 from .errors import InputError
 from .geometry import R_BASE_OPTICAL, R_TARTAN_OPTICAL, change_basis, make_transform, matrix_from_rotvec, se3_inverse
 from .network import DISMatcher, VONet
+from .network.onnx_pose import POSE_BACKENDS, OnnxPoseNet, PoseBackendError, onnxruntime_available
 from .refinement import correspondences_from_flow, essential_matrix_motion, flow_covariance, refine_motion, sampson_distances
 from .preprocess import (
     NET_HEIGHT,
@@ -141,12 +142,17 @@ class PipelineConfig:
     """Arithmetic of the matching network: ``fp32``, or ``bf16`` (``torch.autocast``; fast only where the CPU has
     AMX / AVX512-BF16 or on a GPU; measured deviation from fp32 in the README). The pose network and the motion
     stage stay fp32; a DIS matcher has no network, so ``bf16`` is refused with it."""
+    pose_backend: str = "auto"
+    """``POSE_BACKENDS``: ONNX Runtime runs the pose network ~2x faster than torch on these CPUs, with outputs equal
+    to ~1e-7 relative (README "Speed"); its thread count is torch's when the session is created."""
 
     def __post_init__(self) -> None:
         if self.motion not in MOTION_SOURCES:
             raise InputError(f"motion must be one of {MOTION_SOURCES}, got {self.motion!r}")
         if self.precision not in PRECISIONS:
             raise InputError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.pose_backend not in POSE_BACKENDS:
+            raise InputError(f"pose_backend must be one of {POSE_BACKENDS}, got {self.pose_backend!r}")
         if self.max_gap_ns <= 0 or self.refine_iterations < 0 or self.correspondence_stride < 1:
             raise InputError(
                 f"invalid pipeline options: max_gap_ns={self.max_gap_ns} (> 0), refine_iterations="
@@ -208,12 +214,30 @@ class VOSession:
         self._is_dis = isinstance(model.flowNet, DISMatcher)
         if self._is_dis and self.config.precision != "fp32":
             raise InputError(f"precision {self.config.precision!r} applies to the matching network; the DIS matcher has none")
+        self._onnx_pose = self._pose_runner()
         self._prev: Optional[_Frame] = None
         self._transform: Optional[ImageTransform] = None
         self._transform_key: Optional["tuple[int, int]"] = None
         self._layer_key: Optional[Intrinsics] = None
         self._layer: Optional[torch.Tensor] = None
         self._net_intrinsics: Optional[Intrinsics] = None
+
+    @property
+    def pose_backend(self) -> str:
+        """The backend that runs the pose network: ``onnxruntime`` or ``torch`` (``auto`` resolved)."""
+        return "torch" if self._onnx_pose is None else "onnxruntime"
+
+    def _pose_runner(self) -> Optional[OnnxPoseNet]:
+        """The ONNX Runtime runner of the pose network, or None for torch (``PipelineConfig.pose_backend``)."""
+        backend = self.config.pose_backend
+        if backend == "torch" or (backend == "auto" and (self.device.type != "cpu" or not onnxruntime_available())):
+            return None
+        if self.device.type != "cpu":
+            raise InputError(f"pose_backend 'onnxruntime' runs on the CPU, not on {self.device}; use 'torch' or 'auto'")
+        try:
+            return OnnxPoseNet(self.model.flowPoseNet, threads=torch.get_num_threads())
+        except PoseBackendError as exc:
+            raise InputError(str(exc)) from exc
 
     def reset(self) -> None:
         """Forget the previous frame (the next frame starts a new pair)."""
@@ -311,6 +335,15 @@ class VOSession:
         return MatchedPair(pending.stamp_ns, flow, flow_px, pending.gray, flow_cov, pending.net_intrinsics, pending.layer,
                            pending.admit_ms + (time.perf_counter() - start) * 1e3)
 
+    def network_pose(self, flow: torch.Tensor, layer: torch.Tensor) -> FloatArray:
+        """The pose network's (6,) output (float64, normalised units) for one pair's normalised flow (1, 2, 112, 160)
+        and intrinsics layer (1, 2, 112, 160), run by the session's ``pose_backend``."""
+        if self._onnx_pose is not None:
+            x = torch.cat((flow.to(dtype=torch.float32), layer), dim=1).numpy()
+            return self._onnx_pose(x)[0].astype(np.float64)
+        with torch.inference_mode():
+            return self.model.pose_from_flow(flow, layer)[0].double().cpu().numpy()
+
     def estimate(self, pair: MatchedPair) -> MotionEstimate:
         """Stage 2: the motion of a matched pair (pose network, then the configured motion source).
 
@@ -321,9 +354,7 @@ class VOSession:
         if not np.all(np.isfinite(pair.flow_px)):
             raise InputError("the matcher produced a non-finite flow for this pair; frame skipped")
         start = time.perf_counter()
-        with torch.inference_mode():
-            pose = self.model.pose_from_flow(pair.flow, pair.layer)
-            pose_np = pose[0].double().cpu().numpy()
+        pose_np = self.network_pose(pair.flow, pair.layer)
         if not np.all(np.isfinite(pose_np)):
             raise InputError("the pose network produced a non-finite motion for this pair; frame skipped")
         T_prev_curr, raw_norm = motion_from_network_output(pose_np, self.pose_std)

@@ -419,17 +419,15 @@ def _raise_on_first_call(exc: BaseException, then: Any) -> Any:
 
 
 def test_model_failure_and_non_finite_output_publish_nothing(make_graph, frames):
-    import torch
-
     g = make_graph()
     run_frames(g, frames[:2])
-    model = g.node._session.model
-    original = model.pose_from_flow
-    model.pose_from_flow = _raise_on_first_call(RuntimeError("simulated CUDA out of memory"),
-                                                lambda *args: torch.full_like(original(*args), float("nan")))
+    session = g.node._session
+    original = session.network_pose
+    session.network_pose = _raise_on_first_call(RuntimeError("simulated CUDA out of memory"),
+                                                lambda *args: np.full_like(original(*args), np.nan))
     run_frames(g, frames[2:5], start=2, received_before=2)
     assert g.counter("model_failure") == 2  # the exception, then the NaN pose (the frame after the restart pairs nothing)
-    model.pose_from_flow = original
+    session.network_pose = original
     run_frames(g, frames[5:6], start=5, received_before=5)
     odom = wait_odom(g, 2)
     assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 5 * DT_NS]

@@ -51,7 +51,7 @@ DIAGNOSTICS_PERIOD_S = 0.05
 @dataclass(frozen=True)
 class LiveConfig:
     """How the node is started and paced: checkpoint, matcher and DIS preset ('' = the file's), motion source,
-    threads, rate, timeouts (s)."""
+    threads, rate, timeouts (s), pose-network backend."""
 
     checkpoint: Path
     matcher: str = ""
@@ -61,6 +61,7 @@ class LiveConfig:
     rate: float = 0.0
     startup_timeout_s: float = 120.0
     frame_timeout_s: float = 30.0
+    pose_backend: str = "auto"
 
 
 def node_command(config: LiveConfig) -> list[str]:
@@ -70,6 +71,7 @@ def node_command(config: LiveConfig) -> list[str]:
         "matcher": config.matcher,
         "dis_preset": config.dis_preset,
         "motion": config.motion,
+        "pose_backend": config.pose_backend,
         "qos_reliability": "reliable",
         "rectified_input": "true",
     }

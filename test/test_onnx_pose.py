@@ -1,0 +1,122 @@
+"""The optional ONNX Runtime pose backend: same outputs as the torch network (1e-4 relative), chosen as configured."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from tartanvo_ros.bench import init_he_normal_
+from tartanvo_ros.checkpoint import ModelMetadata, build_model
+from tartanvo_ros.errors import InputError
+from tartanvo_ros.network import VOFlowRes
+from tartanvo_ros.network import onnx_pose
+from tartanvo_ros.network.onnx_pose import OnnxPoseNet, PoseBackendError, onnxruntime_available
+from tartanvo_ros.pipeline import PipelineConfig, VOSession
+from tartanvo_ros.preprocess import Intrinsics
+
+K752 = Intrinsics(458.654, 457.296, 367.215, 248.375, 752, 480)
+needs_ort = pytest.mark.skipif(not onnxruntime_available(), reason="onnxruntime / onnx not installed")
+
+
+def _net(width: float) -> VOFlowRes:
+    torch.manual_seed(0)
+    net = VOFlowRes(width).eval()
+    init_he_normal_(net)  # activations of realistic size all the way to the heads (default init fades them)
+    return net
+
+
+@needs_ort
+@pytest.mark.parametrize("width", [1.0, 0.25])
+def test_onnx_runtime_gives_the_torch_networks_output(width):
+    """Every width, a batch of two (dynamic batch axis), against the torch network within 1e-4 relative."""
+    net = _net(width)
+    x = torch.randn(2, 4, 112, 160, generator=torch.Generator().manual_seed(1))
+    with torch.inference_mode():
+        expected = net(x).numpy()
+    got = OnnxPoseNet(net, threads=1)(x.numpy())
+    assert got.shape == (2, 6) and got.dtype == np.float32
+    assert np.abs(expected).max() > 1e-2  # a meaningful comparison, not two near-zero outputs
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-4 * np.abs(expected).max())
+
+
+@needs_ort
+def test_runner_checks_its_input_and_keeps_the_weights_it_was_built_with():
+    net = _net(0.25)
+    runner = OnnxPoseNet(net, threads=1)
+    with pytest.raises(ValueError, match=r"\(B, 4, 112, 160\) float32, got float64"):
+        runner(np.zeros((1, 4, 112, 160)))
+    with pytest.raises(ValueError, match="got float32 \\(1, 2, 112, 160\\)"):
+        runner(np.zeros((1, 2, 112, 160), np.float32))
+    x = np.random.default_rng(0).standard_normal((1, 4, 112, 160)).astype(np.float32)
+    before = runner(x)
+    with torch.no_grad():
+        net.voflow_trans[2].bias.add_(1.0)
+    np.testing.assert_array_equal(runner(x), before)  # documented: an export is a snapshot
+    with pytest.raises(PoseBackendError, match="at least one thread"):
+        OnnxPoseNet(net, threads=0)
+
+
+@pytest.fixture(scope="module")
+def random_model():
+    torch.manual_seed(0)
+    model = build_model(ModelMetadata(matcher="dis", pose_width=0.25))
+    init_he_normal_(model.flowPoseNet)
+    model.metadata = ModelMetadata(matcher="dis", pose_width=0.25)
+    return model
+
+
+def textured(seed: int) -> np.ndarray:
+    """A smooth random 752x480 gray texture (DIS finds its flow)."""
+    import cv2
+
+    small = np.random.default_rng(seed).integers(0, 256, (60, 94), dtype=np.uint8)
+    return cv2.resize(small, (752, 480), interpolation=cv2.INTER_CUBIC)
+
+
+def _motions(session: VOSession, frames: int = 4) -> np.ndarray:
+    img = textured(3)
+    out = []
+    for i in range(frames):
+        estimate = session.process(np.roll(img, 2 * i, axis=1), i * 50_000_000, K752)
+        if estimate is not None:
+            out.append(np.concatenate((estimate.T_prev_curr[:3].ravel(), [estimate.translation_norm_raw])))
+    return np.array(out)
+
+
+@needs_ort
+@pytest.mark.parametrize("motion", ["network", "refined"])
+def test_session_motions_match_between_backends(random_model, motion):
+    on_ort = VOSession(random_model, PipelineConfig(motion=motion, pose_backend="onnxruntime"))
+    on_torch = VOSession(random_model, PipelineConfig(motion=motion, pose_backend="torch"))
+    assert (on_ort.pose_backend, on_torch.pose_backend) == ("onnxruntime", "torch")
+    got, expected = _motions(on_ort), _motions(on_torch)
+    assert got.shape == expected.shape == (3, 13)
+    np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-6)
+
+
+def test_auto_picks_onnx_runtime_when_installed_and_torch_otherwise(random_model, monkeypatch):
+    expected = "onnxruntime" if onnxruntime_available() else "torch"
+    assert VOSession(random_model).pose_backend == expected
+    monkeypatch.setattr(onnx_pose, "onnxruntime_available", lambda: False)
+    monkeypatch.setattr("tartanvo_ros.pipeline.onnxruntime_available", lambda: False)
+    assert VOSession(random_model, PipelineConfig(pose_backend="auto")).pose_backend == "torch"
+    with pytest.raises(InputError, match=r"needs the onnxruntime and onnx packages: pip install 'tartanvo_ros\[onnx\]'"):
+        VOSession(random_model, PipelineConfig(pose_backend="onnxruntime"))
+
+
+def test_unknown_backend_is_refused():
+    with pytest.raises(InputError, match=r"pose_backend must be one of \('auto', 'torch', 'onnxruntime'\), got 'tensorrt'"):
+        PipelineConfig(pose_backend="tensorrt")
+
+
+@needs_ort
+def test_session_with_onnx_runtime_rejects_a_non_finite_flow_like_torch(random_model):
+    """The backend changes nothing of the stage's checks: a NaN flow is still an InputError."""
+    session = VOSession(random_model, PipelineConfig(pose_backend="onnxruntime", motion="network"))
+    img = textured(1)
+    session.process(img, 0, K752)
+    pair = session.match(np.roll(img, 2, axis=1), 50_000_000, K752)
+    assert pair is not None
+    pair.flow_px[0, 0, 0] = np.nan
+    with pytest.raises(InputError, match="non-finite flow"):
+        session.estimate(pair)
