@@ -34,7 +34,7 @@ setup(
             "ros-jazzy-common-interfaces>=5.3,<5.4",
         ],
         "test": ["pytest>=7", "hypothesis>=6", "mypy>=1.8", "evo>=1.28"],
-        # The pose network on ONNX Runtime (PipelineConfig.pose_backend; the exporter needs onnx).
+        # ONNX Runtime for the pose network and PWC-Net's encoder (PipelineConfig.inference_backend; the exporter needs onnx).
         "onnx": ["onnxruntime>=1.17", "onnx>=1.15"],
     },
     zip_safe=False,

@@ -13,8 +13,8 @@
     motion: "refined"
     # Arithmetic of the matching network: 'fp32' or 'bf16' (PWC-Net only; fast with AMX / AVX512-BF16 or CUDA; deviation from fp32 measured in the README)
     precision: "fp32"
-    # How the pose network runs: 'auto' (ONNX Runtime on the CPU when installed, else torch), 'torch' or 'onnxruntime' (CPU only; pip install 'tartanvo_ros[onnx]'; ~2x faster pose network, same outputs to ~1e-7, README)
-    pose_backend: "auto"
+    # What runs the pose network and PWC-Net's feature encoder on the CPU: 'auto' (ONNX Runtime when installed, else torch), 'torch' or 'onnxruntime' (pip install 'tartanvo_ros[onnx]'; faster, same outputs to ~1e-6, README)
+    inference_backend: "auto"
     # Torch device: 'cpu', 'cuda' or 'cuda:N' (cuda without CUDA is a startup error)
     device: "cpu"
     # torch.set_num_threads for CPU inference; 0 = automatic (1 with the DIS matcher, all cores with the matching network)

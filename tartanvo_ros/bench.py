@@ -11,20 +11,22 @@ its peak RSS is its own. Cases:
   dense blocks of levels 2-3 and the context network (``PWCDCNet.winograd``), ``inference_mode``, freed
   memory kept by the allocator (``runtime.keep_freed_memory``, as in the node; the plain case runs with
   the default allocator).
+  With ONNX Runtime installed it runs the pose network and the per-frame encoder there, as ``VOSession`` does by
+  default (``inference_backend="auto"``); ``official-optimised-torch``: the same path all in torch.
 - ``official-optimised-bf16``: the optimised path with the matching network under bf16 autocast
   (``precision="bf16"``), plus its deviation from fp32 on the first pair (same weights).
 - ``official-lockstep``: ``official-plain`` and ``official-optimised`` in two processes (same weights and frames,
   each with its own allocator setting), timed pair by pair in turn, so that a drift of the machine's speed slows
   both alike: the robust plain/optimised ratio (its table row is the optimised side).
 - ``matching-only`` / ``pose-only``: the two stages of the published network alone (640x448);
-  ``pose-only-onnxruntime``: the published pose network on ONNX Runtime (``pose_backend="onnxruntime"``).
+  ``pose-only-onnxruntime``: the published pose network on ONNX Runtime (``inference_backend="onnxruntime"``).
 - ``default-pipeline``: the bundled default (DIS matcher + our pose network + the default epipolar
   refinement) through ``VOSession.process`` on rendered EuRoC-like 752x480 gray frames, pre/post-processing
   included; ``default-pipeline-network``: the same with ``motion="network"`` (no refinement);
   ``default-pipeline-pipelined``: the same frames through ``pipelined`` (frames admitted in order, their flows
   computed by ``recommended_matching_workers`` threads at once, overlapping the motion stage, as the offline replay
   runs), ms per frame = wall time / frames (throughput) over at least ``PIPELINED_MIN_FRAMES`` frames. These run the
-  pose network as the node does (``pose_backend="auto"``: ONNX Runtime when installed; the row's ``pose_backend``);
+  pose network as the node does (``inference_backend="auto"``: ONNX Runtime when installed; the row's ``inference_backend``);
   a ``-torch`` suffix (``default-pipeline-torch``, ``default-pipeline-pipelined-torch``) runs it on torch.
 
 Peak RSS is read right after the timed pairs (the FLOP-counting passes and bf16's fp32 comparison run after it).
@@ -64,7 +66,7 @@ import torch
 from .checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 from .device import DeviceError, resolve_device
 from .network import VONet, correlation, correlation_reference
-from .network.onnx_pose import OnnxPoseNet
+from .network.onnx_backend import OnnxEncoder, OnnxPoseNet, onnxruntime_available
 from .network.pwcnet import FLOW_NORM
 from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads, use_recommended_opencv_threads
 from .preprocess import Intrinsics
@@ -142,12 +144,19 @@ def _count_gflop(fn: Callable[[], Any]) -> float:
     return counter.get_total_flops() / 1e9
 
 
-def _streaming_step(model: VONet, frames: List[torch.Tensor], layer: torch.Tensor, bf16: bool) -> Callable[[int], Any]:
+def _streaming_step(
+    model: VONet, frames: List[torch.Tensor], layer: torch.Tensor, bf16: bool, onnx: bool = False
+) -> Callable[[int], Any]:
     """Pair ``(i, i + 1)`` of the optimised streaming path: each frame encoded once, the previous pyramid cached.
 
-    ``bf16``: the matching network under bf16 autocast, as ``PipelineConfig(precision="bf16")`` runs it.
+    ``bf16``: the matching network under bf16 autocast, as ``PipelineConfig(precision="bf16")`` runs it. ``onnx``: the
+    pose network (and, in fp32, the encoder) on ONNX Runtime, as ``VOSession`` runs them with ``inference_backend``
+    ``auto`` when it is installed.
     """
     cache: Dict[int, Any] = {}
+    threads = torch.get_num_threads()
+    encode: Callable[[torch.Tensor], Any] = OnnxEncoder(model.flowNet, 448, 640, threads) if onnx and not bf16 else model.encode
+    onnx_pose = OnnxPoseNet(model.flowPoseNet, threads) if onnx else None
 
     def arithmetic() -> "contextlib.AbstractContextManager[Any]":
         return torch.autocast(layer.device.type, dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
@@ -156,10 +165,12 @@ def _streaming_step(model: VONet, frames: List[torch.Tensor], layer: torch.Tenso
         prev = cache.pop(i, None)
         with arithmetic():
             if prev is None:
-                prev = model.encode(frames[i])
-            cur = model.encode(frames[i + 1])
+                prev = encode(frames[i])
+            cur = encode(frames[i + 1])
             flow = model.flowNet.decode(prev, cur).float()
         cache[i + 1] = cur
+        if onnx_pose is not None:
+            return flow, torch.from_numpy(onnx_pose(torch.cat((flow, layer), dim=1).numpy()))
         return flow, model.pose_from_flow(flow, layer)
 
     return step
@@ -205,8 +216,8 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
     model = _official_model(device, plain=(name == "official-plain"))
     if name == "official-plain":
         step: Callable[[int], Any] = lambda i: model(frames[i], frames[i + 1], layer)  # noqa: E731
-    elif name in ("official-optimised", "official-optimised-bf16"):
-        step = _streaming_step(model, frames, layer, bf16=name.endswith("-bf16"))
+    elif name.startswith("official-optimised"):
+        step = _streaming_step(model, frames, layer, bf16=name.endswith("-bf16"), onnx=_uses_onnx(name, device))
     elif name == "matching-only":
         step = lambda i: model.flowNet(frames[i], frames[i + 1])  # noqa: E731
     elif name == "pose-only":
@@ -223,8 +234,12 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
         # A streaming step(0) starts without a cached pyramid and encodes both frames: one encoder pass is not per pair.
         encoder = _count_gflop(lambda: model.encode(frames[0])) if name.startswith("official-optimised") else 0.0
         counts: Dict[str, Any] = {}
-        # ONNX Runtime's arithmetic is invisible to torch's counter: it runs the same network as pose-only.
-        counted = (lambda i: model.pose_from_flow(flow, layer)) if name == "pose-only-onnxruntime" else step
+        # ONNX Runtime's arithmetic is invisible to torch's counter: count the same networks in torch.
+        counted = step
+        if name == "pose-only-onnxruntime":
+            counted = lambda i: model.pose_from_flow(flow, layer)  # noqa: E731
+        elif name.startswith("official-optimised") and _uses_onnx(name, device):
+            counted = _streaming_step(model, frames, layer, bf16=name.endswith("-bf16"))
         for key, winograd in (("gflop_per_pair", True), ("gflop_direct_per_pair", False)):
             model.flowNet.winograd = winograd
             counts[key] = _count_gflop(lambda: counted(0)) - encoder
@@ -234,6 +249,13 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
         return counts
 
     return step, count
+
+
+def _uses_onnx(name: str, device: torch.device) -> bool:
+    """Whether an official case runs parts on ONNX Runtime: ``official-optimised`` (and its bf16 variant) as a session
+    with ``inference_backend`` ``auto`` would (CPU, onnxruntime installed), ``official-optimised-torch`` never."""
+    return name.startswith("official-optimised") and not name.endswith("-torch") and device.type == "cpu" \
+        and onnxruntime_available()
 
 
 def _setup_process(name: str, threads: int) -> None:
@@ -315,6 +337,8 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
     with torch.inference_mode():
         if name.startswith("official") or name in ("matching-only", "pose-only", "pose-only-onnxruntime"):
             step, count = _official_step(name, repeats, device)
+            if name.startswith("official-optimised"):
+                result["inference_backend"] = "onnxruntime" if _uses_onnx(name, device) else "torch"
             times = _time(step, repeats, warmup=1, device=device)
             result["peak_rss_mb"] = _peak_rss_mb()  # before the FLOP-counting passes
             result.update(count())
@@ -329,9 +353,9 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             result["threads"] = threads or recommended_torch_threads(model)
             torch.set_num_threads(result["threads"])
             motion = "network" if "-network" in name else PipelineConfig.motion
-            backend = "torch" if name.endswith("-torch") else PipelineConfig.pose_backend
-            session = VOSession(model, PipelineConfig(device=device_name, motion=motion, pose_backend=backend))
-            result["pose_backend"] = session.pose_backend
+            backend = "torch" if name.endswith("-torch") else PipelineConfig.inference_backend
+            session = VOSession(model, PipelineConfig(device=device_name, motion=motion, inference_backend=backend))
+            result["inference_backend"] = session.inference_backend
             pipelined_case = "-pipelined" in name
             frames_np, k = _rendered_frames(max(repeats, PIPELINED_MIN_FRAMES) + 2 if pipelined_case else repeats + 2)
             if pipelined_case:
@@ -482,7 +506,7 @@ def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops:
         p90 = "-" if r["ms_p90"] is None else f"{r['ms_p90']:.1f}"
         memory = f"{r['peak_rss_mb']:.0f}" + (f" (GPU {r['peak_cuda_mb']:.0f})" if "peak_cuda_mb" in r else "")
         rows.append(
-            f"| {r['case']}{f' ({backend} pose net)' if (backend := r.get('pose_backend')) else ''} | {r['device']} | {r['threads']} | {r['ms_median']:.1f} | {p90} | {r['fps']:.1f} | {flops} | {memory} |"
+            f"| {r['case']}{f' ({backend})' if (backend := r.get('inference_backend')) else ''} | {r['device']} | {r['threads']} | {r['ms_median']:.1f} | {p90} | {r['fps']:.1f} | {flops} | {memory} |"
         )
     return "\n".join(rows)
 

@@ -144,7 +144,7 @@ class TartanVONode(Node):
         try:
             self._session = VOSession(model, PipelineConfig(
                 device=self._config.device, max_gap_ns=self._config.max_gap_ns, motion=self._config.motion,
-                precision=self._config.precision, pose_backend=self._config.pose_backend))
+                precision=self._config.precision, inference_backend=self._config.inference_backend))
         except InputError as exc:  # e.g. precision bf16 with the DIS matcher, onnxruntime not installed
             raise StartupError(f"invalid parameters: {exc}") from exc
         self._integrator = TrajectoryIntegrator(T_base_cam=self._config.T_base_cam.copy())
@@ -167,7 +167,7 @@ class TartanVONode(Node):
         self._motion_worker.start()
         self.get_logger().info(
             f"ready: model {self._checkpoint_path} (matcher {self._model_info['matcher']}, trained on "
-            f"{self._model_info['trained_on']}) on {self._config.device}, pose network on {self._session.pose_backend}; image {self._image_sub.topic_name} "
+            f"{self._model_info['trained_on']}) on {self._config.device}, inference backend {self._session.inference_backend}; image {self._image_sub.topic_name} "
             f"({self._config.image_transport} transport), "
             f"scale_source {self._config.scale_source}; tf2_ros {'available' if tf2_ros else 'not importable (no TF)'}"
         )

@@ -17,7 +17,7 @@ import numpy.typing as npt
 from .errors import TartanVOError
 from .geometry import make_transform, matrix_from_quat_xyzw
 from .network.matching import DIS_PRESETS
-from .network.onnx_pose import POSE_BACKENDS
+from .network.onnx_backend import BACKENDS
 
 FloatArray = npt.NDArray[np.float64]
 ParamValue = Union[bool, int, float, str, Sequence[float]]
@@ -55,9 +55,9 @@ PARAMS: Tuple[ParamSpec, ...] = (
               choices=("network", "refined", "essential")),
     ParamSpec("precision", "fp32", "Arithmetic of the matching network: 'fp32' or 'bf16' (PWC-Net only; fast with AMX / "
               "AVX512-BF16 or CUDA; deviation from fp32 measured in the README)", choices=("fp32", "bf16")),
-    ParamSpec("pose_backend", "auto", "How the pose network runs: 'auto' (ONNX Runtime on the CPU when installed, else "
-              "torch), 'torch' or 'onnxruntime' (CPU only; pip install 'tartanvo_ros[onnx]'; ~2x faster pose network, "
-              "same outputs to ~1e-7, README)", choices=POSE_BACKENDS),
+    ParamSpec("inference_backend", "auto", "What runs the pose network and PWC-Net's feature encoder on the CPU: 'auto' "
+              "(ONNX Runtime when installed, else torch), 'torch' or 'onnxruntime' (pip install 'tartanvo_ros[onnx]'; "
+              "faster, same outputs to ~1e-6, README)", choices=BACKENDS),
     ParamSpec("device", "cpu", "Torch device: 'cpu', 'cuda' or 'cuda:N' (cuda without CUDA is a startup error)"),
     ParamSpec("num_threads", 0, "torch.set_num_threads for CPU inference; 0 = automatic (1 with the DIS matcher, "
               "all cores with the matching network)", int_range=(0, 256)),
@@ -131,7 +131,7 @@ class NodeConfig:
     dis_preset: Optional[str]
     motion: str
     precision: str
-    pose_backend: str
+    inference_backend: str
     device: str
     num_threads: int
     overlap_stages: bool
@@ -256,7 +256,7 @@ def config_from_values(values: Mapping[str, ParamValue]) -> NodeConfig:
         dis_preset=str(merged["dis_preset"]) or None,
         motion=str(merged["motion"]),
         precision=str(merged["precision"]),
-        pose_backend=str(merged["pose_backend"]),
+        inference_backend=str(merged["inference_backend"]),
         device=device,
         num_threads=int(merged["num_threads"]),  # type: ignore[arg-type]
         overlap_stages=bool(merged["overlap_stages"]),

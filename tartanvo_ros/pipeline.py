@@ -28,7 +28,7 @@ from .device import resolve_device
 from .errors import InputError
 from .geometry import R_BASE_OPTICAL, R_TARTAN_OPTICAL, change_basis, make_transform, matrix_from_rotvec, se3_inverse
 from .network import DISMatcher, VONet
-from .network.onnx_pose import POSE_BACKENDS, OnnxPoseNet, PoseBackendError, onnxruntime_available
+from .network.onnx_backend import BACKENDS, BackendError, OnnxEncoder, OnnxPoseNet, onnxruntime_available
 from .refinement import correspondences_from_flow, essential_matrix_motion, flow_covariance, refine_motion, sampson_distances
 from .preprocess import (
     NET_HEIGHT,
@@ -142,17 +142,18 @@ class PipelineConfig:
     """Arithmetic of the matching network: ``fp32``, or ``bf16`` (``torch.autocast``; fast only where the CPU has
     AMX / AVX512-BF16 or on a GPU; measured deviation from fp32 in the README). The pose network and the motion
     stage stay fp32; a DIS matcher has no network, so ``bf16`` is refused with it."""
-    pose_backend: str = "auto"
-    """``POSE_BACKENDS``: ONNX Runtime runs the pose network ~2x faster than torch on these CPUs, with outputs equal
-    to ~1e-7 relative (README "Speed"); its thread count is torch's when the session is created."""
+    inference_backend: str = "auto"
+    """``network.onnx_backend.BACKENDS``: what runs the pose network and (fp32) PWC-Net's feature encoder on the CPU.
+    ONNX Runtime is faster than torch there (pose network ~2x, encoder ~1.3x on these CPUs; outputs equal to ~1e-6
+    relative, README "Speed"); its thread count is torch's when the session is created."""
 
     def __post_init__(self) -> None:
         if self.motion not in MOTION_SOURCES:
             raise InputError(f"motion must be one of {MOTION_SOURCES}, got {self.motion!r}")
         if self.precision not in PRECISIONS:
             raise InputError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
-        if self.pose_backend not in POSE_BACKENDS:
-            raise InputError(f"pose_backend must be one of {POSE_BACKENDS}, got {self.pose_backend!r}")
+        if self.inference_backend not in BACKENDS:
+            raise InputError(f"inference_backend must be one of {BACKENDS}, got {self.inference_backend!r}")
         if self.max_gap_ns <= 0 or self.refine_iterations < 0 or self.correspondence_stride < 1:
             raise InputError(
                 f"invalid pipeline options: max_gap_ns={self.max_gap_ns} (> 0), refine_iterations="
@@ -214,7 +215,7 @@ class VOSession:
         self._is_dis = isinstance(model.flowNet, DISMatcher)
         if self._is_dis and self.config.precision != "fp32":
             raise InputError(f"precision {self.config.precision!r} applies to the matching network; the DIS matcher has none")
-        self._onnx_pose = self._pose_runner()
+        self._onnx_pose, self._onnx_encoder = self._onnx_runners()
         self._prev: Optional[_Frame] = None
         self._transform: Optional[ImageTransform] = None
         self._transform_key: Optional["tuple[int, int]"] = None
@@ -223,20 +224,25 @@ class VOSession:
         self._net_intrinsics: Optional[Intrinsics] = None
 
     @property
-    def pose_backend(self) -> str:
-        """The backend that runs the pose network: ``onnxruntime`` or ``torch`` (``auto`` resolved)."""
+    def inference_backend(self) -> str:
+        """What runs the pose network (and an fp32 PWC-Net's encoder): ``onnxruntime`` or ``torch`` (``auto`` resolved)."""
         return "torch" if self._onnx_pose is None else "onnxruntime"
 
-    def _pose_runner(self) -> Optional[OnnxPoseNet]:
-        """The ONNX Runtime runner of the pose network, or None for torch (``PipelineConfig.pose_backend``)."""
-        backend = self.config.pose_backend
+    def _onnx_runners(self) -> "tuple[Optional[OnnxPoseNet], Optional[OnnxEncoder]]":
+        """ONNX Runtime runners of the pose network and of a network matcher's encoder (fp32 only: bf16 autocast is
+        torch's), or None for torch (``PipelineConfig.inference_backend``)."""
+        backend = self.config.inference_backend
         if backend == "torch" or (backend == "auto" and (self.device.type != "cpu" or not onnxruntime_available())):
-            return None
+            return None, None
         if self.device.type != "cpu":
-            raise InputError(f"pose_backend 'onnxruntime' runs on the CPU, not on {self.device}; use 'torch' or 'auto'")
+            raise InputError(f"inference_backend 'onnxruntime' runs on the CPU, not on {self.device}; use 'torch' or 'auto'")
+        threads = torch.get_num_threads()
         try:
-            return OnnxPoseNet(self.model.flowPoseNet, threads=torch.get_num_threads())
-        except PoseBackendError as exc:
+            pose = OnnxPoseNet(self.model.flowPoseNet, threads=threads)
+            if self._is_dis or self.config.precision != "fp32":
+                return pose, None
+            return pose, OnnxEncoder(self.model.flowNet, NET_HEIGHT, NET_WIDTH, threads=threads)
+        except BackendError as exc:
             raise InputError(str(exc)) from exc
 
     def reset(self) -> None:
@@ -276,6 +282,8 @@ class VOSession:
             return DISMatcher.encode_gray(gray), gray
         net_bgr = net_image if net_image.ndim == 3 else cv2.cvtColor(net_image, cv2.COLOR_GRAY2BGR)
         tensor = torch.from_numpy(to_network_tensor_layout(net_bgr))[None].to(self.device)
+        if self._onnx_encoder is not None:
+            return self._onnx_encoder(tensor), gray
         with self._matcher_arithmetic():
             return self.model.encode(tensor), gray
 
@@ -337,7 +345,7 @@ class VOSession:
 
     def network_pose(self, flow: torch.Tensor, layer: torch.Tensor) -> FloatArray:
         """The pose network's (6,) output (float64, normalised units) for one pair's normalised flow (1, 2, 112, 160)
-        and intrinsics layer (1, 2, 112, 160), run by the session's ``pose_backend``."""
+        and intrinsics layer (1, 2, 112, 160), run by the session's ``inference_backend``."""
         if self._onnx_pose is not None:
             x = torch.cat((flow.to(dtype=torch.float32), layer), dim=1).numpy()
             return self._onnx_pose(x)[0].astype(np.float64)

@@ -181,3 +181,23 @@ def test_bf16_matching_deviates_from_the_golden_flow_by_the_measured_amount(gold
     with torch.inference_mode():
         pose = golden_model.pose_from_flow(flow, layer).numpy()
     assert rel_error(pose, golden_outputs()["pose"]) < 0.02
+
+
+def test_onnx_runtime_parts_reproduce_the_golden_outputs(golden_model, golden_inputs):
+    """inference_backend 'onnxruntime' (encoder and pose network exported, decoder in torch): the golden flow and pose."""
+    from tartanvo_ros.network.onnx_backend import OnnxEncoder, OnnxPoseNet, onnxruntime_available
+
+    if not onnxruntime_available():
+        pytest.skip("onnxruntime / onnx not installed")
+    im1, im2, layer = golden_inputs
+    encoder = OnnxEncoder(golden_model.flowNet, 448, 640, threads=1)
+    with torch.inference_mode():
+        flow = golden_model.flowNet.decode(encoder(im1), encoder(im2))
+    pose = OnnxPoseNet(golden_model.flowPoseNet, threads=1)(torch.cat((flow, layer), dim=1).numpy())
+    expected = golden_outputs()
+    assert rel_error(flow.numpy(), expected["flow"]) < REL_TOL
+    assert rel_error(pose, expected["pose"]) < REL_TOL
+    with torch.inference_mode():
+        flow_torch, pose_torch = golden_model(im1, im2, layer)
+    assert rel_error(flow.numpy(), flow_torch.numpy()) < 1e-4
+    assert rel_error(pose, pose_torch.numpy()) < 1e-4

@@ -1,6 +1,6 @@
 """Offline replay speed (a benchmark, not a test): a 30 s EuRoC-like recording, 600 frames of 752x480.
 
-``python -m tartanvo_ros.replay.benchmark [--checkpoint FILE] [--dis-preset NAME] [--pose-backend NAME] [--frames 600]
+``python -m tartanvo_ros.replay.benchmark [--checkpoint FILE] [--dis-preset NAME] [--inference-backend NAME] [--frames 600]
 [--distinct 20] [--threads 0]``
 
 Renders ``distinct`` consecutive frames with the synthetic renderer and plays them forwards and backwards
@@ -36,7 +36,7 @@ from typing import Any, Optional
 import numpy as np
 
 from tartanvo_ros.network.matching import DIS_PRESETS
-from tartanvo_ros.network.onnx_pose import POSE_BACKENDS
+from tartanvo_ros.network.onnx_backend import BACKENDS
 
 
 def make_recording(folder: Path, frames: int, distinct: int, seed: int = 0) -> Path:
@@ -105,7 +105,7 @@ class _NoMotion:
 
 
 def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, dis_preset: Optional[str] = None,
-        pose_backend: str = "auto") -> dict[str, Any]:
+        inference_backend: str = "auto") -> dict[str, Any]:
     """Build the recording in a temp folder, time the stages, return the numbers."""
     import torch
 
@@ -135,7 +135,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
         torch.set_num_threads(threads)
         opencv_threads = use_recommended_opencv_threads(model)  # as tartanvo-replay does
         keep_freed_memory()  # as tartanvo-replay does
-        session = VOSession(model, PipelineConfig(pose_backend=pose_backend))
+        session = VOSession(model, PipelineConfig(inference_backend=inference_backend))
         runner = offline_runner(PipelineMotion(session))
         start, cpu_start = time.perf_counter(), time.process_time()
         metrics = replay(folder, Path(tmp) / "out", runner)
@@ -146,7 +146,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
         "resolution": "752x480 (EuRoC cam0, plumb_bob, rectified per frame)",
         "model": model_desc,
         "torch_threads": threads,
-        "pose_backend": session.pose_backend,
+        "inference_backend": session.inference_backend,
         "matching_workers": recommended_matching_workers(model),
         "opencv_threads": opencv_threads,
         "cpu": platform.processor() or platform.machine(),
@@ -169,9 +169,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--frames", type=int, default=600)
     p.add_argument("--distinct", type=int, default=20)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: automatic, as the node and the CLI)")
-    p.add_argument("--pose-backend", choices=POSE_BACKENDS, default="auto", help="pose network backend (as tartanvo-replay)")
+    p.add_argument("--inference-backend", choices=BACKENDS, default="auto", help="inference backend (as tartanvo-replay)")
     args = p.parse_args(argv)
-    result = run(args.checkpoint, args.frames, args.distinct, args.threads, args.dis_preset, args.pose_backend)
+    result = run(args.checkpoint, args.frames, args.distinct, args.threads, args.dis_preset, args.inference_backend)
     print(json.dumps(result, indent=2))
     return 0
 

@@ -25,7 +25,7 @@ from tartanvo_ros.errors import TartanVOError
 from tartanvo_ros.geometry import quat_xyzw_from_matrix
 from tartanvo_ros.network.matching import DIS_PRESETS
 from tartanvo_ros.node_params import DEFAULT_CAMERA_TO_BASE, transform_from_camera_to_base
-from tartanvo_ros.pipeline import MOTION_SOURCES, POSE_BACKENDS, PRECISIONS, PipelineConfig
+from tartanvo_ros.pipeline import MOTION_SOURCES, BACKENDS, PRECISIONS, PipelineConfig
 from tartanvo_ros.evaluation.report import MIN_POSES, Result
 from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
 from tartanvo_ros.replay.errors import NoOverlapError, OutputError, ReplayError
@@ -153,8 +153,9 @@ def replay_parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:N)")
     p.add_argument("--precision", choices=PRECISIONS, default="fp32",
                    help="matching-network arithmetic (bf16: PWC-Net only, see README 'Speed')")
-    p.add_argument("--pose-backend", choices=POSE_BACKENDS, default=PipelineConfig.pose_backend,
-                   help="pose network on ONNX Runtime (CPU, optional package) or torch; auto: ONNX Runtime when installed")
+    p.add_argument("--inference-backend", choices=BACKENDS, default=PipelineConfig.inference_backend,
+                   help="what runs the pose network and PWC-Net's encoder on the CPU (default auto: ONNX Runtime when "
+                        "installed, else torch)")
     p.add_argument("--threads", type=_non_negative_int, default=0,
                    help="torch CPU threads (default 0: automatic, 1 with the DIS matcher, all cores with the network)")
     p.add_argument("--scale-m", type=_non_negative_float, default=1.0,
@@ -208,7 +209,7 @@ def _make_runner(args: argparse.Namespace) -> tuple[Runner, dict[str, Any], str]
         if args.scale_m != 1.0 or args.device != "cpu" or args.precision != "fp32":
             raise ReplayError("--live runs the node with unit steps on the CPU in fp32: --scale-m 1, --device cpu, --precision fp32")
         config = LiveConfig(Path(checkpoint).resolve(), args.matcher or "", args.dis_preset or "", args.motion, args.threads,
-                            args.rate, pose_backend=args.pose_backend)
+                            args.rate, inference_backend=args.inference_backend)
         details = {"mode": f"live (tartanvo_node, {'lockstep' if args.rate <= 0 else f'rate x{args.rate:g}'})"}
 
         def live(frames: Any, max_frames: Optional[int], progress: Any) -> Any:
@@ -252,9 +253,10 @@ def _offline_runner(args: argparse.Namespace, checkpoint: Path, details: dict[st
     torch.set_num_threads(args.threads or recommended_torch_threads(model))
     use_recommended_opencv_threads(model)
     keep_freed_memory()
-    config = PipelineConfig(device=args.device, motion=args.motion, precision=args.precision, pose_backend=args.pose_backend)
+    config = PipelineConfig(device=args.device, motion=args.motion, precision=args.precision,
+                            inference_backend=args.inference_backend)
     # Checks the options against the model (e.g. bf16 needs a matching network) before reading.
-    details["pose_backend"] = VOSession(model, config).pose_backend
+    details["inference_backend"] = VOSession(model, config).inference_backend
     meta: ModelMetadata = getattr(model, "metadata")
     matcher = f"dis {meta.dis_preset}" if meta.matcher == "dis" else meta.matcher
     details["checkpoint"] = f"{checkpoint} (matcher {matcher}, trained on {meta.trained_on})"

@@ -61,7 +61,7 @@ class LiveConfig:
     rate: float = 0.0
     startup_timeout_s: float = 120.0
     frame_timeout_s: float = 30.0
-    pose_backend: str = "auto"
+    inference_backend: str = "auto"
 
 
 def node_command(config: LiveConfig) -> list[str]:
@@ -71,7 +71,7 @@ def node_command(config: LiveConfig) -> list[str]:
         "matcher": config.matcher,
         "dis_preset": config.dis_preset,
         "motion": config.motion,
-        "pose_backend": config.pose_backend,
+        "inference_backend": config.inference_backend,
         "qos_reliability": "reliable",
         "rectified_input": "true",
     }

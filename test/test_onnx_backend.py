@@ -1,4 +1,5 @@
-"""The optional ONNX Runtime pose backend: same outputs as the torch network (1e-4 relative), chosen as configured."""
+"""The optional ONNX Runtime backend (pose network, PWC-Net encoder): the torch networks' outputs (1e-4 relative),
+chosen as configured."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,8 +10,8 @@ from tartanvo_ros.bench import init_he_normal_
 from tartanvo_ros.checkpoint import ModelMetadata, build_model
 from tartanvo_ros.errors import InputError
 from tartanvo_ros.network import VOFlowRes
-from tartanvo_ros.network import onnx_pose
-from tartanvo_ros.network.onnx_pose import OnnxPoseNet, PoseBackendError, onnxruntime_available
+from tartanvo_ros.network import onnx_backend
+from tartanvo_ros.network.onnx_backend import BackendError, OnnxEncoder, OnnxPoseNet, onnxruntime_available
 from tartanvo_ros.pipeline import PipelineConfig, VOSession
 from tartanvo_ros.preprocess import Intrinsics
 
@@ -43,7 +44,7 @@ def test_onnx_runtime_gives_the_torch_networks_output(width):
 def test_runner_checks_its_input_and_keeps_the_weights_it_was_built_with():
     net = _net(0.25)
     runner = OnnxPoseNet(net, threads=1)
-    with pytest.raises(ValueError, match=r"\(B, 4, 112, 160\) float32, got float64"):
+    with pytest.raises(ValueError, match=r"needs \(B, 4, 112, 160\) float32, got float64"):
         runner(np.zeros((1, 4, 112, 160)))
     with pytest.raises(ValueError, match="got float32 \\(1, 2, 112, 160\\)"):
         runner(np.zeros((1, 2, 112, 160), np.float32))
@@ -52,7 +53,7 @@ def test_runner_checks_its_input_and_keeps_the_weights_it_was_built_with():
     with torch.no_grad():
         net.voflow_trans[2].bias.add_(1.0)
     np.testing.assert_array_equal(runner(x), before)  # documented: an export is a snapshot
-    with pytest.raises(PoseBackendError, match="at least one thread"):
+    with pytest.raises(BackendError, match="at least one thread"):
         OnnxPoseNet(net, threads=0)
 
 
@@ -86,9 +87,9 @@ def _motions(session: VOSession, frames: int = 4) -> np.ndarray:
 @needs_ort
 @pytest.mark.parametrize("motion", ["network", "refined"])
 def test_session_motions_match_between_backends(random_model, motion):
-    on_ort = VOSession(random_model, PipelineConfig(motion=motion, pose_backend="onnxruntime"))
-    on_torch = VOSession(random_model, PipelineConfig(motion=motion, pose_backend="torch"))
-    assert (on_ort.pose_backend, on_torch.pose_backend) == ("onnxruntime", "torch")
+    on_ort = VOSession(random_model, PipelineConfig(motion=motion, inference_backend="onnxruntime"))
+    on_torch = VOSession(random_model, PipelineConfig(motion=motion, inference_backend="torch"))
+    assert (on_ort.inference_backend, on_torch.inference_backend) == ("onnxruntime", "torch")
     got, expected = _motions(on_ort), _motions(on_torch)
     assert got.shape == expected.shape == (3, 13)
     np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-6)
@@ -96,23 +97,23 @@ def test_session_motions_match_between_backends(random_model, motion):
 
 def test_auto_picks_onnx_runtime_when_installed_and_torch_otherwise(random_model, monkeypatch):
     expected = "onnxruntime" if onnxruntime_available() else "torch"
-    assert VOSession(random_model).pose_backend == expected
-    monkeypatch.setattr(onnx_pose, "onnxruntime_available", lambda: False)
+    assert VOSession(random_model).inference_backend == expected
+    monkeypatch.setattr(onnx_backend, "onnxruntime_available", lambda: False)
     monkeypatch.setattr("tartanvo_ros.pipeline.onnxruntime_available", lambda: False)
-    assert VOSession(random_model, PipelineConfig(pose_backend="auto")).pose_backend == "torch"
+    assert VOSession(random_model, PipelineConfig(inference_backend="auto")).inference_backend == "torch"
     with pytest.raises(InputError, match=r"needs the onnxruntime and onnx packages: pip install 'tartanvo_ros\[onnx\]'"):
-        VOSession(random_model, PipelineConfig(pose_backend="onnxruntime"))
+        VOSession(random_model, PipelineConfig(inference_backend="onnxruntime"))
 
 
 def test_unknown_backend_is_refused():
-    with pytest.raises(InputError, match=r"pose_backend must be one of \('auto', 'torch', 'onnxruntime'\), got 'tensorrt'"):
-        PipelineConfig(pose_backend="tensorrt")
+    with pytest.raises(InputError, match=r"inference_backend must be one of \('auto', 'torch', 'onnxruntime'\), got 'tensorrt'"):
+        PipelineConfig(inference_backend="tensorrt")
 
 
 @needs_ort
 def test_session_with_onnx_runtime_rejects_a_non_finite_flow_like_torch(random_model):
     """The backend changes nothing of the stage's checks: a NaN flow is still an InputError."""
-    session = VOSession(random_model, PipelineConfig(pose_backend="onnxruntime", motion="network"))
+    session = VOSession(random_model, PipelineConfig(inference_backend="onnxruntime", motion="network"))
     img = textured(1)
     session.process(img, 0, K752)
     pair = session.match(np.roll(img, 2, axis=1), 50_000_000, K752)
@@ -120,3 +121,58 @@ def test_session_with_onnx_runtime_rejects_a_non_finite_flow_like_torch(random_m
     pair.flow_px[0, 0, 0] = np.nan
     with pytest.raises(InputError, match="non-finite flow"):
         session.estimate(pair)
+
+
+@needs_ort
+def test_encoder_on_onnx_runtime_gives_the_torch_pyramid(golden_model):
+    image = torch.rand(1, 3, 448, 640, generator=torch.Generator().manual_seed(2))
+    with torch.inference_mode():
+        expected = golden_model.flowNet.encode(image)
+    got = OnnxEncoder(golden_model.flowNet, 448, 640, threads=1)(image)
+    assert [tuple(g.shape) for g in got] == [tuple(e.shape) for e in expected]
+    for g, e in zip(got, expected):
+        assert g.dtype == torch.float32
+        assert float((g - e).abs().max() / e.abs().max()) < 1e-4
+
+
+@needs_ort
+def test_network_matcher_session_uses_onnx_runtime_for_encoder_and_pose_with_the_torch_results(golden_model):
+    """PWC-Net through VOSession: the ONNX Runtime encoder and pose network against torch, flow and motion alike."""
+    from tartanvo_ros.checkpoint import ModelMetadata
+
+    golden_model.metadata = ModelMetadata(matcher="network", pose_width=1.0)
+    try:
+        k = Intrinsics(320.0, 320.0, 319.5, 223.5, 640, 448)
+        images = [np.ascontiguousarray(np.roll(cv2_texture(5), 4 * i, axis=1)) for i in range(2)]
+        results = {}
+        for backend in ("onnxruntime", "torch"):
+            session = VOSession(golden_model, PipelineConfig(motion="network", inference_backend=backend))
+            assert session.inference_backend == backend
+            assert (session._onnx_encoder is not None) == (backend == "onnxruntime")
+            session.process(images[0], 0, k)
+            pair = session.match(images[1], 50_000_000, k)
+            results[backend] = (pair.flow_px, session.network_pose(pair.flow, pair.layer))
+    finally:
+        del golden_model.metadata
+    (flow_ort, pose_ort), (flow_torch, pose_torch) = results["onnxruntime"], results["torch"]
+    assert np.abs(flow_torch).max() > 0.1 and np.abs(pose_torch).max() > 0.1
+    assert np.abs(flow_ort - flow_torch).max() < 1e-4 * np.abs(flow_torch).max()
+    assert np.abs(pose_ort - pose_torch).max() < 1e-4 * np.abs(pose_torch).max()
+
+
+def test_bf16_or_a_cuda_device_keep_the_encoder_in_torch(golden_model, monkeypatch):
+    """bf16 autocast is torch's: the encoder stays there (the pose network, fp32 in every mode, may move)."""
+    from tartanvo_ros.checkpoint import ModelMetadata
+
+    golden_model.metadata = ModelMetadata(matcher="network", pose_width=1.0)
+    try:
+        session = VOSession(golden_model, PipelineConfig(precision="bf16"))
+    finally:
+        del golden_model.metadata
+    assert session._onnx_encoder is None
+    assert session.inference_backend == ("onnxruntime" if onnxruntime_available() else "torch")
+
+
+def cv2_texture(seed: int) -> np.ndarray:
+    """A smooth random 640x448 BGR texture."""
+    return np.repeat(textured(seed)[:448, :640, None], 3, axis=2)
