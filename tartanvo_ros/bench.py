@@ -318,7 +318,9 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
                 proc.kill()
     plain, optimised = times["official-plain"], times["official-optimised"]
     return {
-        "case": "official-lockstep", "device": device_name, "threads": threads or os.cpu_count() or 1,
+        "case": "official-lockstep", "device": device_name,
+        "inference_backend": "onnxruntime" if _uses_onnx("official-optimised", resolve_device(device_name)) else "torch",
+        "threads": threads or os.cpu_count() or 1,
         "ms": optimised, "ms_median": statistics.median(optimised), "ms_p90": float(np.percentile(optimised, 90)),
         "fps": 1e3 / statistics.median(optimised), "peak_rss_mb": rss["official-optimised"],
         **gflop["official-optimised"], "plain_ms": plain, "plain_ms_median": statistics.median(plain),
