@@ -167,7 +167,8 @@ class TartanVONode(Node):
         self._motion_worker.start()
         self.get_logger().info(
             f"ready: model {self._checkpoint_path} (matcher {self._model_info['matcher']}, trained on "
-            f"{self._model_info['trained_on']}) on {self._config.device}, inference backend {self._session.inference_backend}; image {self._image_sub.topic_name} "
+            f"{self._model_info['trained_on']}) on {self._config.device}, inference backend "
+            f"{self._session.inference_backend}; image {self._image_sub.topic_name} "
             f"({self._config.image_transport} transport), "
             f"scale_source {self._config.scale_source}; tf2_ros {'available' if tf2_ros else 'not importable (no TF)'}"
         )
@@ -519,7 +520,8 @@ class TartanVONode(Node):
     def _publish_diagnostics(self) -> None:
         snap = self._stats.snapshot(time.monotonic())
         level, message = self._stats.status(snap)
-        info = {"checkpoint": self._checkpoint_path, "device": self._config.device, **self._model_info}
+        info = {"checkpoint": self._checkpoint_path, "device": self._config.device,
+                "inference_backend": self._session.inference_backend, **self._model_info}
         status = DiagnosticStatus(
             level=_LEVELS[level], name=f"{self.get_name()}: visual odometry", message=message, hardware_id=self._image_sub.topic_name,
             values=[KeyValue(key=k, value=v) for k, v in key_values(snap, info)],

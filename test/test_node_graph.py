@@ -250,6 +250,7 @@ def test_diagnostics_content(make_graph, frames, checkpoint):
     kv = _kv(last)
     assert kv["model_checkpoint"] == checkpoint and kv["model_matcher"] == "dis"
     assert kv["model_trained_on"] == "random init (test)" and kv["model_device"] == "cpu"
+    assert kv["model_inference_backend"] == g.node._session.inference_backend in ("onnxruntime", "torch")
     assert kv["frames_received"] == "3" and kv["frames_processed"] == "3" and kv["dropped_total"] == "0"
     assert float(kv["input_rate_hz"]) > 0 and float(kv["output_rate_hz"]) > 0 and float(kv["inference_ms_mean"]) > 0
     assert last.status[0].name == "tartanvo_node: visual odometry"

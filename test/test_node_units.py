@@ -47,6 +47,7 @@ def test_defaults_are_valid_and_default_extrinsic_is_the_optical_relation():
         ({"image_transport": "theora"}, "image_transport"),
         ({"image_transport": "image_raw/compressed"}, "image_transport"),
         ({"device": "gpu"}, "device"),
+        ({"inference_backend": "tensorrt"}, "inference_backend"),
         ({"num_threads": -1}, "num_threads"),
         ({"max_gap_s": float("nan")}, "max_gap_s"),
         ({"max_gap_s": -1.0}, "max_gap_s"),
