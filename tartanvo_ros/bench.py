@@ -340,7 +340,8 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
         if name.startswith("official") or name in ("matching-only", "pose-only", "pose-only-onnxruntime"):
             step, count = _official_step(name, repeats, device)
             if name.startswith("official-optimised"):
-                result["inference_backend"] = "onnxruntime" if _uses_onnx(name, device) else "torch"
+                onnx = "onnxruntime (pose network only)" if name.endswith("-bf16") else "onnxruntime"
+                result["inference_backend"] = onnx if _uses_onnx(name, device) else "torch"
             times = _time(step, repeats, warmup=1, device=device)
             result["peak_rss_mb"] = _peak_rss_mb()  # before the FLOP-counting passes
             result.update(count())

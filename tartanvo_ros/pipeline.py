@@ -242,8 +242,15 @@ class VOSession:
             if self._is_dis or self.config.precision != "fp32":
                 return pose, None
             return pose, OnnxEncoder(self.model.flowNet, NET_HEIGHT, NET_WIDTH, threads=threads)
-        except BackendError as exc:
-            raise InputError(str(exc)) from exc
+        except Exception as exc:  # a broken install (the library fails to load) or a failed export
+            if backend == "auto":
+                LOG.warning("ONNX Runtime is installed but unusable (%s: %s): the networks run on torch",
+                            type(exc).__name__, exc)
+                return None, None
+            if isinstance(exc, BackendError):
+                raise InputError(str(exc)) from exc
+            raise InputError(f"inference_backend 'onnxruntime' failed to start ({type(exc).__name__}: {exc}); "
+                             "use 'torch' or 'auto'") from exc
 
     def reset(self) -> None:
         """Forget the previous frame (the next frame starts a new pair)."""

@@ -105,6 +105,22 @@ def test_auto_picks_onnx_runtime_when_installed_and_torch_otherwise(random_model
         VOSession(random_model, PipelineConfig(inference_backend="onnxruntime"))
 
 
+def test_an_unusable_onnx_runtime_falls_back_to_torch_under_auto_and_is_a_specific_error_when_asked_for(
+    random_model, monkeypatch, caplog
+):
+    """Installed but broken (the shared library fails to load, an export fails): never a bare exception at start-up."""
+    def broken(*args, **kwargs):
+        raise ImportError("libonnxruntime.so: cannot open shared object file")
+
+    monkeypatch.setattr("tartanvo_ros.pipeline.onnxruntime_available", lambda: True)
+    monkeypatch.setattr("tartanvo_ros.pipeline.OnnxPoseNet", broken)
+    with caplog.at_level("WARNING", logger="tartanvo_ros.pipeline"):
+        assert VOSession(random_model).inference_backend == "torch"
+    assert "ONNX Runtime is installed but unusable (ImportError: libonnxruntime.so" in caplog.text
+    with pytest.raises(InputError, match=r"inference_backend 'onnxruntime' failed to start \(ImportError: libonnxruntime"):
+        VOSession(random_model, PipelineConfig(inference_backend="onnxruntime"))
+
+
 def test_unknown_backend_is_refused():
     with pytest.raises(InputError, match=r"inference_backend must be one of \('auto', 'torch', 'onnxruntime'\), got 'tensorrt'"):
         PipelineConfig(inference_backend="tensorrt")
@@ -160,7 +176,7 @@ def test_network_matcher_session_uses_onnx_runtime_for_encoder_and_pose_with_the
     assert np.abs(pose_ort - pose_torch).max() < 1e-4 * np.abs(pose_torch).max()
 
 
-def test_bf16_or_a_cuda_device_keep_the_encoder_in_torch(golden_model, monkeypatch):
+def test_bf16_keeps_the_encoder_in_torch(golden_model):
     """bf16 autocast is torch's: the encoder stays there (the pose network, fp32 in every mode, may move)."""
     from tartanvo_ros.checkpoint import ModelMetadata
 

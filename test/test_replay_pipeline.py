@@ -139,6 +139,16 @@ def test_dis_preset_reaches_the_offline_model_and_the_live_node(recordings, rand
     assert "dis_preset:='balanced-sparse'" in command
 
 
+def test_inference_backend_reaches_the_offline_session_and_the_live_node(recordings, random_checkpoint, tmp_path):
+    from tartanvo_ros.replay.live import LiveConfig, node_command
+
+    out = tmp_path / "torch"
+    assert _run([str(recordings["mcap"]), "--out", str(out), "--checkpoint", str(random_checkpoint), "--gt-offset", *OFFSET,
+                 "--max-frames", "4", "--inference-backend", "torch"]) == 0
+    assert json.loads((out / "metrics.json").read_text())["run"]["inference_backend"] == "torch"
+    assert "inference_backend:='torch'" in node_command(LiveConfig(random_checkpoint, inference_backend="torch"))
+
+
 def test_live_result_puts_the_origin_on_the_frame_the_node_processed():
     from tartanvo_ros.replay.live import _result
 

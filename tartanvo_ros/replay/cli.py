@@ -255,14 +255,16 @@ def _offline_runner(args: argparse.Namespace, checkpoint: Path, details: dict[st
     keep_freed_memory()
     config = PipelineConfig(device=args.device, motion=args.motion, precision=args.precision,
                             inference_backend=args.inference_backend)
-    # Checks the options against the model (e.g. bf16 needs a matching network) before reading.
-    details["inference_backend"] = VOSession(model, config).inference_backend
+    # Checks the options against the model (e.g. bf16 needs a matching network) before reading; the first recording
+    # then uses this session (building one exports the ONNX Runtime parts, ~1-2 s).
+    unused = [VOSession(model, config)]
+    details["inference_backend"] = unused[0].inference_backend
     meta: ModelMetadata = getattr(model, "metadata")
     matcher = f"dis {meta.dis_preset}" if meta.matcher == "dis" else meta.matcher
     details["checkpoint"] = f"{checkpoint} (matcher {matcher}, trained on {meta.trained_on})"
 
     def run(frames: Any, max_frames: Optional[int], progress: Any) -> Any:
-        source = PipelineMotion(VOSession(model, config))  # a fresh session per recording
+        source = PipelineMotion(unused.pop() if unused else VOSession(model, config))  # a fresh session per recording
         return run_offline(frames, source, scale_m=args.scale_m, max_frames=max_frames, progress=progress)
 
     return run

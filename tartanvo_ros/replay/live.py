@@ -51,7 +51,7 @@ DIAGNOSTICS_PERIOD_S = 0.05
 @dataclass(frozen=True)
 class LiveConfig:
     """How the node is started and paced: checkpoint, matcher and DIS preset ('' = the file's), motion source,
-    threads, rate, timeouts (s), pose-network backend."""
+    threads, rate, timeouts (s), inference backend."""
 
     checkpoint: Path
     matcher: str = ""
