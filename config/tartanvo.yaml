@@ -17,7 +17,7 @@
     inference_backend: "auto"
     # Torch device: 'cpu', 'cuda' or 'cuda:N' (cuda without CUDA is a startup error)
     device: "cpu"
-    # torch.set_num_threads for CPU inference; 0 = automatic (1 with the DIS matcher, all cores with the matching network)
+    # torch.set_num_threads for CPU inference (ONNX Runtime, when it runs, takes the same count); 0 = automatic (1 with the DIS matcher, all cores with the matching network)
     num_threads: 0
     # Overlap the stages of consecutive frames: the next frame is matched while the motion stage of the previous one runs (two worker threads; more frames per second near capacity); false: one frame at a time (lowest latency when the camera is faster than the node)
     overlap_stages: true

@@ -12,6 +12,7 @@ later changes of the weights (build a new one after training or loading).
 from __future__ import annotations
 
 import importlib.util
+import inspect
 import io
 import warnings
 from typing import Any, List, Tuple
@@ -28,7 +29,7 @@ BACKENDS = ("auto", "torch", "onnxruntime")
 """How a session runs those parts: ``onnxruntime`` (CPU only, optional package), ``torch``, or ``auto``: ONNX Runtime
 on the CPU when it is installed, else torch."""
 OPSET = 17
-"""ONNX opset of the exports (Conv, LeakyRelu, Relu, Add, Gemm, Concat: all far older)."""
+"""ONNX opset of the exports (their operators: Conv, Relu, LeakyRelu, Add, Flatten, Gemm, Concat; all far older)."""
 
 
 class BackendError(TartanVOError, ValueError):
@@ -114,6 +115,8 @@ def _export(module: nn.Module, example: torch.Tensor) -> bytes:
         # Shape checks in the forward passes are constants for the traced shape (TracerWarning), and torch 2.13
         # announces the TorchScript-based exporter's deprecation: neither concerns the exported graph.
         warnings.simplefilter("ignore")
-        torch.onnx.export(module, (example,), buffer, dynamo=False, opset_version=OPSET, input_names=["x"],
-                          dynamic_axes={"x": {0: "batch"}})
+        # torch >= 2.5 has two exporters (dynamo=True needs onnxscript); older ones only the TorchScript-based one.
+        legacy = {"dynamo": False} if "dynamo" in inspect.signature(torch.onnx.export).parameters else {}
+        torch.onnx.export(module, (example,), buffer, opset_version=OPSET, input_names=["x"],
+                          dynamic_axes={"x": {0: "batch"}}, **legacy)
     return buffer.getvalue()
