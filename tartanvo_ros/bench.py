@@ -66,7 +66,7 @@ import torch
 from .checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 from .device import DeviceError, resolve_device
 from .network import VONet, correlation, correlation_reference
-from .network.onnx_backend import OnnxEncoder, OnnxPoseNet, onnxruntime_available
+from .network.onnx_backend import OnnxEncoder, OnnxPoseNet, wants_onnxruntime
 from .network.pwcnet import FLOW_NORM
 from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads, use_recommended_opencv_threads
 from .preprocess import Intrinsics
@@ -254,8 +254,8 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
 def _uses_onnx(name: str, device: torch.device) -> bool:
     """Whether an official case runs parts on ONNX Runtime: ``official-optimised`` (and its bf16 variant) as a session
     with ``inference_backend`` ``auto`` would (CPU, onnxruntime installed), ``official-optimised-torch`` never."""
-    return name.startswith("official-optimised") and not name.endswith("-torch") and device.type == "cpu" \
-        and onnxruntime_available()
+    backend = "torch" if name.endswith("-torch") else PipelineConfig.inference_backend
+    return name.startswith("official-optimised") and wants_onnxruntime(backend, device.type)
 
 
 def _setup_process(name: str, threads: int) -> None:

@@ -60,8 +60,7 @@ PARAMS: Tuple[ParamSpec, ...] = (
               "faster, same outputs to ~1e-6, README)", choices=BACKENDS),
     ParamSpec("device", "cpu", "Torch device: 'cpu', 'cuda' or 'cuda:N' (cuda without CUDA is a startup error)"),
     ParamSpec("num_threads", 0, "torch.set_num_threads for CPU inference (ONNX Runtime, when it runs, takes the same count); "
-              "0 = automatic (1 with the DIS matcher, "
-              "all cores with the matching network)", int_range=(0, 256)),
+              "0 = automatic (1 with the DIS matcher, all cores with the matching network)", int_range=(0, 256)),
     ParamSpec("overlap_stages", True, "Overlap the stages of consecutive frames: the next frame is matched while the "
               "motion stage of the previous one runs (two worker threads; more frames per second near capacity); "
               "false: one frame at a time (lowest latency when the camera is faster than the node)"),

@@ -28,7 +28,7 @@ from .device import resolve_device
 from .errors import InputError
 from .geometry import R_BASE_OPTICAL, R_TARTAN_OPTICAL, change_basis, make_transform, matrix_from_rotvec, se3_inverse
 from .network import DISMatcher, VONet
-from .network.onnx_backend import BACKENDS, BackendError, OnnxEncoder, OnnxPoseNet, onnxruntime_available
+from .network.onnx_backend import BACKENDS, BackendError, OnnxEncoder, OnnxPoseNet, wants_onnxruntime
 from .refinement import correspondences_from_flow, essential_matrix_motion, flow_covariance, refine_motion, sampson_distances
 from .preprocess import (
     NET_HEIGHT,
@@ -232,7 +232,7 @@ class VOSession:
         """ONNX Runtime runners of the pose network and of a network matcher's encoder (fp32 only: bf16 autocast is
         torch's), or None for torch (``PipelineConfig.inference_backend``)."""
         backend = self.config.inference_backend
-        if backend == "torch" or (backend == "auto" and (self.device.type != "cpu" or not onnxruntime_available())):
+        if not wants_onnxruntime(backend, self.device.type):
             return None, None
         if self.device.type != "cpu":
             raise InputError(f"inference_backend 'onnxruntime' runs on the CPU, not on {self.device}; use 'torch' or 'auto'")

@@ -251,8 +251,9 @@ def _jacobian(c: Correspondences, T: FloatArray, basis: FloatArray, terms: Samps
     return jac * (c.focal_px * weight)
 
 
-def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "tuple[FloatArray, FloatArray]":
-    """IRLS Gauss-Newton from ``T_start`` (unit translation) with the analytic Jacobian; returns (T, residuals px)."""
+def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "tuple[FloatArray, FloatArray, float]":
+    """IRLS Gauss-Newton from ``T_start`` (unit translation) with the analytic Jacobian; returns (T, residuals px,
+    their robust cost)."""
     current = T_start
     terms = _sampson_terms(c, _essential(current))
     residual = _distances(c, terms)
@@ -275,7 +276,7 @@ def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "
         current, terms, residual, cost = candidate, cand_terms, cand_res, cand_cost
         if converged:
             break
-    return current, residual
+    return current, residual, cost
 
 
 def refine_motion(
@@ -292,12 +293,12 @@ def refine_motion(
     moving = [start for start in (T_init, *extra_starts) if np.linalg.norm(start[:3, 3]) >= 1e-9]
     if not moving or len(c.x1) < 8:
         return T_init.copy(), float(np.median(np.abs(sampson_distances(c, T_init)))) if len(c.x1) else float("nan")
-    best: Optional[Tuple[FloatArray, FloatArray]] = None
+    best: Optional[Tuple[FloatArray, FloatArray, float]] = None
     for start in moving:
         t = start[:3, 3]
-        T, residual = _gauss_newton(c, make_transform(start[:3, :3], t / np.linalg.norm(t)), iterations)
-        if best is None or _robust_cost(residual) < _robust_cost(best[1]):
-            best = (T, residual)
+        T, residual, cost = _gauss_newton(c, make_transform(start[:3, :3], t / np.linalg.norm(t)), iterations)
+        if best is None or cost < best[2]:
+            best = (T, residual, cost)
     assert best is not None
     return _vote_sign(c, best[0], best[1]), float(np.median(np.abs(sampson_distances(c, best[0]))))
 

@@ -99,7 +99,6 @@ def test_auto_picks_onnx_runtime_when_installed_and_torch_otherwise(random_model
     expected = "onnxruntime" if onnxruntime_available() else "torch"
     assert VOSession(random_model).inference_backend == expected
     monkeypatch.setattr(onnx_backend, "onnxruntime_available", lambda: False)
-    monkeypatch.setattr("tartanvo_ros.pipeline.onnxruntime_available", lambda: False)
     assert VOSession(random_model, PipelineConfig(inference_backend="auto")).inference_backend == "torch"
     with pytest.raises(InputError, match=r"needs the onnxruntime and onnx packages: pip install 'tartanvo_ros\[onnx\]'"):
         VOSession(random_model, PipelineConfig(inference_backend="onnxruntime"))
@@ -112,7 +111,7 @@ def test_an_unusable_onnx_runtime_falls_back_to_torch_under_auto_and_is_a_specif
     def broken(*args, **kwargs):
         raise ImportError("libonnxruntime.so: cannot open shared object file")
 
-    monkeypatch.setattr("tartanvo_ros.pipeline.onnxruntime_available", lambda: True)
+    monkeypatch.setattr(onnx_backend, "onnxruntime_available", lambda: True)
     monkeypatch.setattr("tartanvo_ros.pipeline.OnnxPoseNet", broken)
     with caplog.at_level("WARNING", logger="tartanvo_ros.pipeline"):
         assert VOSession(random_model).inference_backend == "torch"
@@ -154,8 +153,6 @@ def test_encoder_on_onnx_runtime_gives_the_torch_pyramid(golden_model):
 @needs_ort
 def test_network_matcher_session_uses_onnx_runtime_for_encoder_and_pose_with_the_torch_results(golden_model):
     """PWC-Net through VOSession: the ONNX Runtime encoder and pose network against torch, flow and motion alike."""
-    from tartanvo_ros.checkpoint import ModelMetadata
-
     golden_model.metadata = ModelMetadata(matcher="network", pose_width=1.0)
     try:
         k = Intrinsics(320.0, 320.0, 319.5, 223.5, 640, 448)
@@ -178,8 +175,6 @@ def test_network_matcher_session_uses_onnx_runtime_for_encoder_and_pose_with_the
 
 def test_bf16_keeps_the_encoder_in_torch(golden_model):
     """bf16 autocast is torch's: the encoder stays there (the pose network, fp32 in every mode, may move)."""
-    from tartanvo_ros.checkpoint import ModelMetadata
-
     golden_model.metadata = ModelMetadata(matcher="network", pose_width=1.0)
     try:
         session = VOSession(golden_model, PipelineConfig(precision="bf16"))

@@ -41,6 +41,12 @@ def onnxruntime_available() -> bool:
     return importlib.util.find_spec("onnxruntime") is not None and importlib.util.find_spec("onnx") is not None
 
 
+def wants_onnxruntime(backend: str, device_type: str) -> bool:
+    """Whether ``backend`` (one of ``BACKENDS``) asks for ONNX Runtime on a ``device_type`` device: ``onnxruntime``
+    always (its runners then refuse any device but the CPU), ``auto`` on the CPU when the packages are installed."""
+    return backend == "onnxruntime" or (backend == "auto" and device_type == "cpu" and onnxruntime_available())
+
+
 class _Runner:
     """An ONNX Runtime session of ``module`` exported with the example input's shape (batch axis dynamic).
 

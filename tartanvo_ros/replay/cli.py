@@ -25,7 +25,8 @@ from tartanvo_ros.errors import TartanVOError
 from tartanvo_ros.geometry import quat_xyzw_from_matrix
 from tartanvo_ros.network.matching import DIS_PRESETS
 from tartanvo_ros.node_params import DEFAULT_CAMERA_TO_BASE, transform_from_camera_to_base
-from tartanvo_ros.pipeline import MOTION_SOURCES, BACKENDS, PRECISIONS, PipelineConfig
+from tartanvo_ros.network.onnx_backend import BACKENDS
+from tartanvo_ros.pipeline import MOTION_SOURCES, PRECISIONS, PipelineConfig
 from tartanvo_ros.evaluation.report import MIN_POSES, Result
 from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
 from tartanvo_ros.replay.errors import NoOverlapError, OutputError, ReplayError
