@@ -10,6 +10,8 @@ Frames:
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -47,12 +49,12 @@ def hat(v: npt.ArrayLike) -> FloatArray:
 
 def matrix_from_rotvec(rotvec: npt.ArrayLike) -> FloatArray:
     """Rotation matrix of a rotation vector (axis * angle, radians), Rodrigues' formula."""
-    r = np.asarray(rotvec, dtype=np.float64).reshape(3)
-    theta = float(np.linalg.norm(r))
-    k = hat(r)
+    x, y, z = np.asarray(rotvec, dtype=np.float64).reshape(3).tolist()  # scalar maths: called per refinement step
+    theta = math.sqrt(x * x + y * y + z * z)
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     if theta < 1e-8:
         return np.eye(3) + k + 0.5 * k @ k
-    return np.eye(3) + (np.sin(theta) / theta) * k + ((1.0 - np.cos(theta)) / theta**2) * (k @ k)
+    return np.eye(3) + (math.sin(theta) / theta) * k + ((1.0 - math.cos(theta)) / theta**2) * (k @ k)
 
 
 def rotvec_from_matrix(rotation: npt.ArrayLike) -> FloatArray:

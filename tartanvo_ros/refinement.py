@@ -90,16 +90,28 @@ def camera_matrix(k: Intrinsics) -> FloatArray:
     return np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
 
 
-def flow_covariance(gray: npt.NDArray[np.uint8], grid_hw: Tuple[int, int]) -> FloatArray:
+Gradients = Tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]
+"""``(gx, gy)`` of an image, float32 grey levels per pixel (``image_gradients``)."""
+
+
+def image_gradients(gray: npt.NDArray[np.uint8]) -> Gradients:
+    """Sobel 3x3 gradients of an (H, W) uint8 image in grey levels per pixel (the kernel's gain of 8 divided out, exactly)."""
+    if gray.dtype != np.uint8 or gray.ndim != 2:
+        raise ValueError(f"image_gradients needs an (H, W) uint8 image, got {gray.dtype} {gray.shape}")
+    return (np.asarray(cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)),
+            np.asarray(cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)))
+
+
+def flow_covariance(gray: npt.NDArray[np.uint8], grid_hw: Tuple[int, int], gradients: Optional[Gradients] = None) -> FloatArray:
     """Covariance (3, h, w) = (xx, xy, yy), px^2, of flow measured from ``gray`` (the previous frame's network image)
     on the (h, w) cell grid: ``IMAGE_NOISE_GRAY^2 / MATCH_WINDOW_PX2 * (S + TENSOR_REGULARISER I)^-1``, ``S`` the
     structure tensor (grey^2/px^2, Sobel gradients) averaged over the cell and its 8 neighbours (the aperture
-    problem: along an edge the flow is unknown, across it well measured)."""
+    problem: along an edge the flow is unknown, across it well measured). ``gradients``: ``image_gradients(gray)``
+    when the caller already has them."""
     if gray.dtype != np.uint8 or gray.ndim != 2:
         raise ValueError(f"flow_covariance needs an (H, W) uint8 image, got {gray.dtype} {gray.shape}")
     h, w = grid_hw
-    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)  # grey levels per pixel
-    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    gx, gy = image_gradients(gray) if gradients is None else gradients
     sxx, sxy, syy = (np.asarray(cv2.blur(cv2.resize(p, (w, h), interpolation=cv2.INTER_AREA), (3, 3)), dtype=np.float64)
                      for p in (gx * gx, gx * gy, gy * gy))
     sxx += TENSOR_REGULARISER
@@ -119,13 +131,13 @@ def correspondences_from_flow(
     scale = k.width / wq
     ys, xs = np.mgrid[0:hq:stride, 0:wq:stride]
     u1 = np.stack(((xs + 0.5) * scale - 0.5, (ys + 0.5) * scale - 0.5), -1).reshape(-1, 2)
-    u2 = u1 + flow_quarter_px[:, ys, xs].reshape(2, -1).T
+    u2 = u1 + flow_quarter_px[:, ::stride, ::stride].reshape(2, -1).T  # the cells of ys, xs (slicing: no gather)
     kinv = np.linalg.inv(camera_matrix(k))
     ones = np.ones((len(u1), 1))
     x1 = np.hstack((u1, ones)) @ kinv.T
     x2 = np.hstack((u2, ones)) @ kinv.T
     keep = np.all(np.isfinite(x2), axis=1)
-    cov = None if flow_cov is None else flow_cov[:, ys, xs].reshape(3, -1)[:, keep]
+    cov = None if flow_cov is None else flow_cov[:, ::stride, ::stride].reshape(3, -1)[:, keep]
     return Correspondences(x1[keep], x2[keep], 0.5 * (k.fx + k.fy), cov, k.fx / k.fy)
 
 
@@ -191,19 +203,19 @@ def _sampson_terms(c: Correspondences, e: FloatArray) -> SampsonTerms:
 
 
 def _tangent_basis(t: FloatArray) -> FloatArray:
-    """Two unit vectors orthogonal to unit ``t`` (3, 2)."""
-    x, y, z = (float(v) for v in t)
+    """Two unit vectors orthogonal to unit ``t`` (3, 2). Scalar arithmetic: called every iteration on 3 numbers."""
+    x, y, z = t.tolist()
     # b1 = t x helper with helper = e_x (or e_y when t is close to e_x); b2 = t x b1.
-    b1 = np.array([0.0, z, -y]) if abs(x) < 0.9 else np.array([-z, 0.0, x])
-    b1 /= math.sqrt(float(b1 @ b1))
-    b2 = np.array([y * b1[2] - z * b1[1], z * b1[0] - x * b1[2], x * b1[1] - y * b1[0]])
-    return np.stack((b1, b2), 1)
+    b1x, b1y, b1z = (0.0, z, -y) if abs(x) < 0.9 else (-z, 0.0, x)
+    norm = math.sqrt(b1x * b1x + b1y * b1y + b1z * b1z)
+    b1x, b1y, b1z = b1x / norm, b1y / norm, b1z / norm
+    return np.array([[b1x, y * b1z - z * b1y], [b1y, z * b1x - x * b1z], [b1z, x * b1y - y * b1x]])
 
 
 def _compose(rotation: FloatArray, t: FloatArray, delta: FloatArray, basis: FloatArray) -> FloatArray:
     r_new = matrix_from_rotvec(delta[:3]) @ rotation
     t_new = t + basis @ delta[3:]
-    return make_transform(r_new, t_new / np.linalg.norm(t_new))
+    return make_transform(r_new, t_new / math.sqrt(float(t_new @ t_new)))
 
 
 def _robust_cost(residual: FloatArray) -> float:
@@ -224,13 +236,18 @@ def _essential_jacobian(rotation: FloatArray, t: FloatArray, basis: FloatArray) 
     """
     rt = rotation.T
     d_e = np.empty((5, 3, 3))
-    d_e[:3] = -t[:, None, None] * rt[None]
-    u = rt @ t
-    for j in range(3):
-        d_e[j, :, j] += u
-    d_e[3] = -rt @ hat(basis[:, 0])
-    d_e[4] = -rt @ hat(basis[:, 1])
+    np.multiply.outer(-t, rt, out=d_e[:3])
+    d_e[_AXES, :, _AXES] += rt @ t  # d_e[j, i, j] += (R^T t)_i
+    (b1x, b2x), (b1y, b2y), (b1z, b2z) = basis.tolist()
+    hats = np.array([[[0.0, -b1z, b1y], [b1z, 0.0, -b1x], [-b1y, b1x, 0.0]],
+                     [[0.0, -b2z, b2y], [b2z, 0.0, -b2x], [-b2y, b2x, 0.0]]])  # [b_1]x, [b_2]x
+    np.matmul(-rt, hats, out=d_e[3:])
     return d_e
+
+
+_AXES = np.arange(3)
+_HESSIAN_DAMPING = 1e-9 * np.eye(5)
+"""Added to the Gauss-Newton matrix so that a degenerate set of correspondences still gives a finite step."""
 
 
 def _jacobian(c: Correspondences, T: FloatArray, basis: FloatArray, terms: SampsonTerms) -> FloatArray:
@@ -264,7 +281,7 @@ def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "
         jac = _jacobian(c, current, basis, terms)
         weights = 1.0 / (1.0 + (residual / CAUCHY_SCALE_PX) ** 2)
         jw = jac * weights
-        hessian = jw @ jac.T + 1e-9 * np.eye(5)
+        hessian = jw @ jac.T + _HESSIAN_DAMPING
         delta = -np.linalg.solve(hessian, jw @ residual)
         candidate = _compose(rotation, t, delta, basis)
         cand_terms = _sampson_terms(c, _essential(candidate))
