@@ -162,6 +162,29 @@ def test_live_result_puts_the_origin_on_the_frame_the_node_processed():
     assert nothing.frames_tracked == 0 and nothing.dropped_frames == 2
 
 
+def test_live_waits_for_odometry_the_node_counted_before_the_odometry_arrived():
+    """The node counts a frame after publishing its odometry, but the counters (``/diagnostics``) may arrive first:
+    the recorder reports all odometry in only once it has as many messages as the node had published."""
+    from types import SimpleNamespace
+
+    from tartanvo_ros.replay.live import _Recorder
+
+    def odom(stamp_ns: int) -> SimpleNamespace:
+        pose = SimpleNamespace(position=SimpleNamespace(x=0.0, y=0.0, z=0.0), orientation=SimpleNamespace(x=0.0, y=0.0, z=0.0, w=1.0))
+        return SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=0, nanosec=stamp_ns)), pose=SimpleNamespace(pose=pose))
+
+    def diagnostics(**counters: int) -> SimpleNamespace:
+        values = [SimpleNamespace(key=k, value=str(v)) for k, v in counters.items()]
+        return SimpleNamespace(status=[SimpleNamespace(name="tartanvo_node: visual odometry", values=values)])
+
+    recorder = _Recorder()
+    recorder.on_odom(odom(20))
+    recorder.on_diagnostics(diagnostics(frames_processed=3, dropped_total=0, odometry_published=2))
+    assert recorder.handled() == 3 and not recorder.all_odometry_arrived()
+    recorder.on_odom(odom(30))
+    assert recorder.all_odometry_arrived() and sorted(recorder.odom) == [20, 30]
+
+
 def test_live_result_gives_a_frame_that_was_not_sent_no_pose_even_when_its_stamp_has_odometry():
     from tartanvo_ros.replay.live import _result
 

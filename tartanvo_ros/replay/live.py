@@ -91,6 +91,7 @@ class _Recorder:
     def __init__(self) -> None:
         self.cond = threading.Condition()
         self.odom: dict[int, FloatArray] = {}
+        self.odom_received = 0
         self.counters: dict[str, int] = {}
 
     def on_odom(self, msg: Any) -> None:
@@ -99,6 +100,7 @@ class _Recorder:
         pose = make_transform(matrix_from_quat_xyzw([q.x, q.y, q.z, q.w]), [p.x, p.y, p.z])
         with self.cond:
             self.odom[stamp] = pose
+            self.odom_received += 1
             self.cond.notify_all()
 
     def on_diagnostics(self, msg: Any) -> None:
@@ -107,7 +109,7 @@ class _Recorder:
                 continue
             values = {kv.key: kv.value for kv in status.values}
             with self.cond:
-                for key in ("frames_processed", "dropped_total", "camera_model_builds", "dropped_stale"):
+                for key in ("frames_processed", "dropped_total", "camera_model_builds", "dropped_stale", "odometry_published"):
                     if key in values:
                         self.counters[key] = int(values[key])
                 self.cond.notify_all()
@@ -119,6 +121,11 @@ class _Recorder:
     def processed(self) -> int:
         """Frames the node processed (not dropped)."""
         return self.counters.get("frames_processed", 0)
+
+    def all_odometry_arrived(self) -> bool:
+        """Every odometry message the node had published when it sent the latest counters has arrived (the node
+        counts a frame only after publishing its odometry, but the two topics arrive in no guaranteed order)."""
+        return self.odom_received >= self.counters.get("odometry_published", 0)
 
 
 def _wait(recorder: _Recorder, predicate: Any, timeout_s: float, process: subprocess.Popen[bytes], what: str, log: Path) -> None:
@@ -243,7 +250,8 @@ def run_live(
                 progress(len(stamps))
         if last_sent is None:
             raise NoFramesError("the recording yielded no usable image frame")
-        _wait(recorder, lambda: last_sent in recorder.odom or recorder.handled() >= len(stamps) - len(not_sent),
+        _wait(recorder, lambda: last_sent in recorder.odom
+              or (recorder.handled() >= len(stamps) - len(not_sent) and recorder.all_odometry_arrived()),
               config.frame_timeout_s, process, "waiting for the last frame", log)
         runtime = time.perf_counter() - start
     finally:
