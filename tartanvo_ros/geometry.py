@@ -54,7 +54,7 @@ def matrix_from_rotvec(rotvec: npt.ArrayLike) -> FloatArray:
     k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     if theta < 1e-8:
         return np.eye(3) + k + 0.5 * k @ k
-    return np.eye(3) + (math.sin(theta) / theta) * k + ((1.0 - math.cos(theta)) / theta**2) * (k @ k)
+    return np.eye(3) + (np.sin(theta) / theta) * k + ((1.0 - np.cos(theta)) / theta**2) * (k @ k)  # NaN, not an error, for inf
 
 
 def rotvec_from_matrix(rotation: npt.ArrayLike) -> FloatArray:

@@ -29,15 +29,7 @@ from .errors import InputError
 from .geometry import R_BASE_OPTICAL, R_TARTAN_OPTICAL, change_basis, make_transform, matrix_from_rotvec, se3_inverse
 from .network import DISMatcher, VONet
 from .network.onnx_backend import BACKENDS, BackendError, OnnxEncoder, OnnxPoseNet, wants_onnxruntime
-from .refinement import (
-    Gradients,
-    correspondences_from_flow,
-    essential_matrix_motion,
-    flow_covariance,
-    image_gradients,
-    refine_motion,
-    sampson_distances,
-)
+from .refinement import correspondences_from_flow, essential_matrix_motion, flow_covariance, refine_motion, sampson_distances
 from .preprocess import (
     NET_HEIGHT,
     NET_WIDTH,
@@ -77,9 +69,8 @@ class MotionEstimate:
 class _Frame:
     stamp_ns: int
     features: Any
-    flow_cov: Optional[FloatArray]
-    """Covariance of flow measured from this frame (the next pair's, ``refinement.flow_covariance``); None unless
-    the motion stage refines."""
+    gray: Optional[npt.NDArray[np.uint8]]
+    """The 640x448 grayscale network image, kept when the motion stage refines (the next pair's flow noise)."""
     intrinsics: Intrinsics
     """The frame's intrinsics and size: a frame is paired only with a previous frame of the same."""
 
@@ -92,11 +83,10 @@ class PendingPair:
     prev_features: Any
     features: Any
     """Both frames' matcher features (DIS: the 640x448 gray images; PWC-Net: the feature pyramids)."""
-    texture_fraction: float
-    """``texture_fraction`` of the current frame's 640x448 grayscale network image."""
-    prev_flow_cov: Optional[FloatArray]
-    """Covariance (3, 112, 160) px^2 of flow measured from the previous frame (``refinement.flow_covariance`` of its
-    network image); None unless the motion stage refines."""
+    gray: npt.NDArray[np.uint8]
+    """The current frame's 640x448 grayscale network image."""
+    prev_gray: Optional[npt.NDArray[np.uint8]]
+    """The previous frame's network image when the motion stage refines (``flow`` derives the flow's noise from it)."""
     net_intrinsics: Intrinsics
     layer: torch.Tensor
     admit_ms: float
@@ -111,8 +101,8 @@ class MatchedPair:
     """(1, 2, 112, 160) flow / ``flow_norm`` as the matcher returned it (on the matcher's device)."""
     flow_px: FloatArray
     """(2, 112, 160) the same flow in pixels of the 640x448 network image (``estimate`` rejects it if not finite)."""
-    texture_fraction: float
-    """``texture_fraction`` of the current frame's 640x448 grayscale network image."""
+    gray: npt.NDArray[np.uint8]
+    """The current frame's 640x448 grayscale network image (its texture is measured in the motion stage)."""
     prev_flow_cov: Optional[FloatArray]
     """Covariance (3, 112, 160) px^2 of the flow's cells (``refinement.flow_covariance`` of the previous frame,
     from which the flow is measured); None unless the motion stage refines."""
@@ -196,11 +186,12 @@ def motion_from_network_output(pose_normalised: npt.ArrayLike, pose_std: "tuple[
     return change_basis(T_tartan, R_TARTAN_OPTICAL.T), norm
 
 
-def texture_fraction(gray: npt.NDArray[np.uint8], gradients: Optional[Gradients] = None) -> float:
-    """Fraction of pixels whose Sobel gradient magnitude exceeds ``TEXTURE_GRADIENT_THRESHOLD``; ``gradients``:
-    ``refinement.image_gradients(gray)`` when the caller already has them."""
-    gx, gy = image_gradients(gray) if gradients is None else gradients
-    textured = cv2.compare(cv2.magnitude(gx, gy), TEXTURE_GRADIENT_THRESHOLD, cv2.CMP_GT)
+def texture_fraction(gray: npt.NDArray[np.uint8]) -> float:
+    """Fraction of pixels whose Sobel gradient magnitude exceeds ``TEXTURE_GRADIENT_THRESHOLD``."""
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
+    # Sobel 3x3 gain is 8 per unit gradient (a power of two: comparing against 8 x threshold is exact).
+    textured = cv2.compare(cv2.magnitude(gx, gy), 8.0 * TEXTURE_GRADIENT_THRESHOLD, cv2.CMP_GT)
     return cv2.countNonZero(textured) / float(gray.size)
 
 
@@ -336,11 +327,7 @@ class VOSession:
         start = time.perf_counter()
         with torch.inference_mode():
             features, gray = self._encode(apply_transform(image, self._transform))
-        gradients = image_gradients(gray)  # shared by the texture cue and the flow's noise model
-        texture = texture_fraction(gray, gradients)
-        flow_cov = (flow_covariance(gray, (NET_HEIGHT // 4, NET_WIDTH // 4), gradients)
-                    if self.config.motion == "refined" else None)
-        prev, self._prev = self._prev, _Frame(stamp_ns, features, flow_cov, k)
+        prev, self._prev = self._prev, _Frame(stamp_ns, features, gray if self.config.motion == "refined" else None, k)
         if prev is None or stamp_ns - prev.stamp_ns > self.config.max_gap_ns:
             if prev is not None:
                 LOG.info("gap of %.3f s exceeds max_gap: pairing restarts", (stamp_ns - prev.stamp_ns) * 1e-9)
@@ -348,7 +335,7 @@ class VOSession:
         if prev.intrinsics != k:  # no pair spans two image sizes or two sets of intrinsics
             LOG.info("camera intrinsics or image size changed (%s -> %s): pairing restarts", prev.intrinsics, k)
             return None
-        return PendingPair(stamp_ns, prev.features, features, texture, prev.flow_cov, self._net_intrinsics, self._layer,
+        return PendingPair(stamp_ns, prev.features, features, gray, prev.gray, self._net_intrinsics, self._layer,
                            (time.perf_counter() - start) * 1e3)
 
     def flow(self, pending: PendingPair) -> MatchedPair:
@@ -358,8 +345,10 @@ class VOSession:
             with self._matcher_arithmetic():
                 flow = self.model.flowNet.decode(pending.prev_features, pending.features).float()
             flow_px = flow[0].double().cpu().numpy() * self.flow_norm
-        return MatchedPair(pending.stamp_ns, flow, flow_px, pending.texture_fraction, pending.prev_flow_cov,
-                           pending.net_intrinsics, pending.layer, pending.admit_ms + (time.perf_counter() - start) * 1e3)
+        prev_gray = pending.prev_gray
+        flow_cov = None if prev_gray is None else flow_covariance(prev_gray, (flow_px.shape[1], flow_px.shape[2]))
+        return MatchedPair(pending.stamp_ns, flow, flow_px, pending.gray, flow_cov, pending.net_intrinsics, pending.layer,
+                           pending.admit_ms + (time.perf_counter() - start) * 1e3)
 
     def network_pose(self, flow: torch.Tensor, layer: torch.Tensor) -> FloatArray:
         """The pose network's (6,) output (float64, normalised units) for one pair's normalised flow (1, 2, 112, 160)
@@ -403,7 +392,7 @@ class VOSession:
             T_prev_curr=T_prev_curr,
             translation_norm_raw=raw_norm,
             flow_median_px=float(np.median(mags)),
-            texture_fraction=pair.texture_fraction,
+            texture_fraction=texture_fraction(pair.gray),
             epipolar_residual_px=residual,
             inference_ms=pair.match_ms + (time.perf_counter() - start) * 1e3,
         )

@@ -90,28 +90,16 @@ def camera_matrix(k: Intrinsics) -> FloatArray:
     return np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
 
 
-Gradients = Tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]
-"""``(gx, gy)`` of an image, float32 grey levels per pixel (``image_gradients``)."""
-
-
-def image_gradients(gray: npt.NDArray[np.uint8]) -> Gradients:
-    """Sobel 3x3 gradients of an (H, W) uint8 image in grey levels per pixel (the kernel's gain of 8 divided out, exactly)."""
-    if gray.dtype != np.uint8 or gray.ndim != 2:
-        raise ValueError(f"image_gradients needs an (H, W) uint8 image, got {gray.dtype} {gray.shape}")
-    return (np.asarray(cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)),
-            np.asarray(cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)))
-
-
-def flow_covariance(gray: npt.NDArray[np.uint8], grid_hw: Tuple[int, int], gradients: Optional[Gradients] = None) -> FloatArray:
+def flow_covariance(gray: npt.NDArray[np.uint8], grid_hw: Tuple[int, int]) -> FloatArray:
     """Covariance (3, h, w) = (xx, xy, yy), px^2, of flow measured from ``gray`` (the previous frame's network image)
     on the (h, w) cell grid: ``IMAGE_NOISE_GRAY^2 / MATCH_WINDOW_PX2 * (S + TENSOR_REGULARISER I)^-1``, ``S`` the
     structure tensor (grey^2/px^2, Sobel gradients) averaged over the cell and its 8 neighbours (the aperture
-    problem: along an edge the flow is unknown, across it well measured). ``gradients``: ``image_gradients(gray)``
-    when the caller already has them."""
+    problem: along an edge the flow is unknown, across it well measured)."""
     if gray.dtype != np.uint8 or gray.ndim != 2:
         raise ValueError(f"flow_covariance needs an (H, W) uint8 image, got {gray.dtype} {gray.shape}")
     h, w = grid_hw
-    gx, gy = image_gradients(gray) if gradients is None else gradients
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)  # grey levels per pixel
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
     sxx, sxy, syy = (np.asarray(cv2.blur(cv2.resize(p, (w, h), interpolation=cv2.INTER_AREA), (3, 3)), dtype=np.float64)
                      for p in (gx * gx, gx * gy, gy * gy))
     sxx += TENSOR_REGULARISER
@@ -227,6 +215,11 @@ def _essential(T_prev_curr: FloatArray) -> FloatArray:
     return -T_prev_curr[:3, :3].T @ hat(T_prev_curr[:3, 3])
 
 
+_AXES = np.arange(3)
+_HESSIAN_DAMPING = 1e-9 * np.eye(5)
+"""Added to the Gauss-Newton matrix so that a degenerate set of correspondences still gives a finite step."""
+
+
 def _essential_jacobian(rotation: FloatArray, t: FloatArray, basis: FloatArray) -> FloatArray:
     """d E / d (rotation increment, translation tangent increment) at ``T_prev_curr = (R, t)``, (5, 3, 3).
 
@@ -243,11 +236,6 @@ def _essential_jacobian(rotation: FloatArray, t: FloatArray, basis: FloatArray) 
                      [[0.0, -b2z, b2y], [b2z, 0.0, -b2x], [-b2y, b2x, 0.0]]])  # [b_1]x, [b_2]x
     np.matmul(-rt, hats, out=d_e[3:])
     return d_e
-
-
-_AXES = np.arange(3)
-_HESSIAN_DAMPING = 1e-9 * np.eye(5)
-"""Added to the Gauss-Newton matrix so that a degenerate set of correspondences still gives a finite step."""
 
 
 def _jacobian(c: Correspondences, T: FloatArray, basis: FloatArray, terms: SampsonTerms) -> FloatArray:

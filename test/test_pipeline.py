@@ -327,9 +327,7 @@ def test_texture_fraction_counts_pixels_whose_gradient_exceeds_the_threshold(ste
 
 @pytest.mark.parametrize("motion", ["refined", "network"])
 def test_a_pair_carries_the_flow_covariance_of_its_previous_frame(random_model, motion):
-    """The refinement weights the flow by the texture of the frame it is measured from (the previous one); the texture
-    cue is the current frame's."""
-    from tartanvo_ros.pipeline import texture_fraction
+    """The refinement weights the flow by the texture of the frame it is measured from (the previous one)."""
     from tartanvo_ros.refinement import flow_covariance
 
     session = VOSession(random_model, PipelineConfig(motion=motion))
@@ -338,14 +336,13 @@ def test_a_pair_carries_the_flow_covariance_of_its_previous_frame(random_model, 
     pending = session.admit(second, 50_000_000, K752)
     assert pending is not None
     pair = session.flow(pending)
-    current_gray = np.ascontiguousarray(second[16:464, 56:696])
-    assert pending.texture_fraction == pair.texture_fraction == texture_fraction(current_gray)
     if motion == "network":  # nothing refines: not computed
-        assert pending.prev_flow_cov is None and pair.prev_flow_cov is None
+        assert pending.prev_gray is None and pair.prev_flow_cov is None
         return
     prev_gray = np.ascontiguousarray(first[16:464, 56:696])  # the 640x448 centre crop of the 752x480 frame
+    np.testing.assert_array_equal(pending.prev_gray, prev_gray)
     np.testing.assert_array_equal(pair.prev_flow_cov, flow_covariance(prev_gray, (112, 160)))
-    assert not np.array_equal(pair.prev_flow_cov, flow_covariance(current_gray, (112, 160)))
+    assert not np.array_equal(pair.prev_flow_cov, flow_covariance(pending.gray, (112, 160)))
 
 
 def test_integrator_keeps_the_chained_rotation_orthonormal():
