@@ -80,6 +80,8 @@ class PendingPair:
     """The output of ``VOSession.admit``: an accepted frame paired with the previous one, input of ``VOSession.flow``."""
 
     stamp_ns: int
+    prev_stamp_ns: int
+    """Stamp of the previous frame, the pair's first."""
     prev_features: Any
     features: Any
     """Both frames' matcher features (DIS: the 640x448 gray images; PWC-Net: the feature pyramids)."""
@@ -97,6 +99,8 @@ class MatchedPair:
     """The output of ``VOSession.match`` (or ``flow``): a frame's flow from the previous frame, input of ``VOSession.estimate``."""
 
     stamp_ns: int
+    prev_stamp_ns: int
+    """Stamp of the previous frame (``estimate`` starts the refinement from that frame's own motion too)."""
     flow: torch.Tensor
     """(1, 2, 112, 160) flow / ``flow_norm`` as the matcher returned it (on the matcher's device)."""
     flow_px: FloatArray
@@ -222,6 +226,8 @@ class VOSession:
         self._layer_key: Optional[Intrinsics] = None
         self._layer: Optional[torch.Tensor] = None
         self._net_intrinsics: Optional[Intrinsics] = None
+        self._last_refined: Optional["tuple[int, FloatArray]"] = None
+        """(stamp_ns of the frame it ends at, T_prev_curr) of the last refined motion: the next pair's third start."""
 
     @property
     def inference_backend(self) -> str:
@@ -253,8 +259,9 @@ class VOSession:
                              "use 'torch' or 'auto'") from exc
 
     def reset(self) -> None:
-        """Forget the previous frame (the next frame starts a new pair)."""
+        """Forget the previous frame and motion (the next frame starts a new pair)."""
         self._prev = None
+        self._last_refined = None
 
     @property
     def has_previous(self) -> bool:
@@ -335,7 +342,7 @@ class VOSession:
         if prev.intrinsics != k:  # no pair spans two image sizes or two sets of intrinsics
             LOG.info("camera intrinsics or image size changed (%s -> %s): pairing restarts", prev.intrinsics, k)
             return None
-        return PendingPair(stamp_ns, prev.features, features, gray, prev.gray, self._net_intrinsics, self._layer,
+        return PendingPair(stamp_ns, prev.stamp_ns, prev.features, features, gray, prev.gray, self._net_intrinsics, self._layer,
                            (time.perf_counter() - start) * 1e3)
 
     def flow(self, pending: PendingPair) -> MatchedPair:
@@ -347,7 +354,7 @@ class VOSession:
             flow_px = flow[0].double().cpu().numpy() * self.flow_norm
         prev_gray = pending.prev_gray
         flow_cov = None if prev_gray is None else flow_covariance(prev_gray, (flow_px.shape[1], flow_px.shape[2]))
-        return MatchedPair(pending.stamp_ns, flow, flow_px, pending.gray, flow_cov, pending.net_intrinsics, pending.layer,
+        return MatchedPair(pending.stamp_ns, pending.prev_stamp_ns, flow, flow_px, pending.gray, flow_cov, pending.net_intrinsics, pending.layer,
                            pending.admit_ms + (time.perf_counter() - start) * 1e3)
 
     def network_pose(self, flow: torch.Tensor, layer: torch.Tensor) -> FloatArray:
@@ -362,7 +369,9 @@ class VOSession:
     def estimate(self, pair: MatchedPair) -> MotionEstimate:
         """Stage 2: the motion of a matched pair (pose network, then the configured motion source).
 
-        Uses no per-stream state, so it may run while ``match`` handles the next frame (``pipelined``).
+        It may run while ``match`` handles the next frame (``pipelined``), but pairs must come in frame order: with the
+        ``refined`` motion it keeps the last refined motion, and a pair that starts at that motion's frame is also
+        refined from it (constant velocity: a third start besides the network's and the essential matrix's).
         Raises ``InputError`` when the matcher's flow or the pose network's motion is not finite (the pair's
         frame stays the session's previous frame).
         """
@@ -378,8 +387,11 @@ class VOSession:
         if self.config.motion == "refined":
             T_essential = essential_matrix_motion(matches.every(ESSENTIAL_START_SUBSAMPLE), pair.net_intrinsics,
                                                   max_iterations=ESSENTIAL_START_MAX_ITERATIONS)
-            starts = () if T_essential is None else (T_essential,)
+            last = self._last_refined
+            starts = tuple(T for T in (T_essential, last[1] if last is not None and last[0] == pair.prev_stamp_ns else None)
+                           if T is not None)
             T_prev_curr, residual = refine_motion(matches, T_prev_curr, self.config.refine_iterations, extra_starts=starts)
+            self._last_refined = (pair.stamp_ns, T_prev_curr)
         else:
             if self.config.motion == "essential":
                 T_essential = essential_matrix_motion(matches, pair.net_intrinsics)

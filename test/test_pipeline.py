@@ -379,3 +379,39 @@ def test_a_rejected_frame_between_two_good_ones_keeps_their_pair(random_model):
     with pytest.raises(InputError, match="upscaled"):
         session.process(np.zeros((1, 8000, 3), np.uint8), 50_000_000, Intrinsics(250.0, 250.0, 3999.5, 0.0, 8000, 1))
     assert session.process(np.roll(img, 2, axis=1), 100_000_000, K752) is not None
+
+
+def test_the_refinement_also_starts_from_the_previous_pairs_motion_when_the_pairs_are_consecutive(random_model, monkeypatch):
+    """Constant velocity as a third start: the last refined motion, but only for the pair that begins at its frame
+    (not after a reset, a gap or a rejected pair's frame)."""
+    import tartanvo_ros.pipeline as pipeline_module
+
+    calls = []
+    real_refine = pipeline_module.refine_motion
+
+    def recording_refine(c, T_init, iterations=8, extra_starts=()):
+        calls.append([np.array(s) for s in extra_starts])
+        return real_refine(c, T_init, iterations, extra_starts=extra_starts)
+
+    monkeypatch.setattr(pipeline_module, "refine_motion", recording_refine)
+    session = VOSession(random_model)
+    img = textured(6)
+    frames = [np.ascontiguousarray(np.roll(img, 3 * i, axis=1)) for i in range(6)]
+
+    def previous_motion_among_starts(est):
+        return any(np.array_equal(s, est.T_prev_curr) for s in calls[-1])
+
+    session.process(frames[0], 0, K752)
+    first = session.process(frames[1], 50_000_000, K752)
+    assert not previous_motion_among_starts(first)  # nothing before it
+    second = session.process(frames[2], 100_000_000, K752)
+    assert previous_motion_among_starts(first)
+    session.reset()
+    session.process(frames[3], 150_000_000, K752)
+    session.process(frames[4], 200_000_000, K752)
+    assert not previous_motion_among_starts(second)
+    gap = 200_000_000 + session.config.max_gap_ns + 1
+    assert session.process(frames[5], gap, K752) is None  # pairing restarts: no pair, no refinement
+    session.process(frames[4], gap + 50_000_000, K752)
+    assert len(calls) == 4 and all(len(starts) <= 1 for starts in (calls[0], calls[2], calls[3]))
+    assert len(calls[1]) >= 1 and np.array_equal(calls[1][-1], first.T_prev_curr)

@@ -197,12 +197,16 @@ def test_live_result_gives_a_frame_that_was_not_sent_no_pose_even_when_its_stamp
     result.camera_trajectory()  # one pose per stamp: no duplicate-stamp error
 
 
-def test_live_origin_is_the_first_frame_the_node_did_not_drop(recordings, random_checkpoint, offline_run, monkeypatch):
-    """The node drops frame 0 (its image does not match the CameraInfo): frame 1 is the odom origin, as offline."""
+def test_live_origin_is_the_first_frame_the_node_did_not_drop(recordings, random_checkpoint, monkeypatch):
+    """The node drops frame 0 (its image does not match the CameraInfo): frame 1 is the odom origin, and the poses are
+    those of an offline run from frame 1 (a pair's refinement also starts from the previous pair's motion, so the
+    history matters)."""
     import dataclasses
 
-    from tartanvo_ros.geometry import se3_inverse
+    from tartanvo_ros.checkpoint import load_checkpoint
+    from tartanvo_ros.pipeline import PipelineConfig, VOSession
     from tartanvo_ros.replay.live import LiveConfig, run_live
+    from tartanvo_ros.replay.offline import PipelineMotion, run_offline
     from tartanvo_ros.replay.recording import BagRecording
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -215,9 +219,10 @@ def test_live_origin_is_the_first_frame_the_node_did_not_drop(recordings, random
     assert np.isnan(result.T_odom_base[0]).all()
     np.testing.assert_allclose(result.T_odom_base[1], np.eye(4))
     live = result.camera_trajectory()
-    offline = read_tum(offline_run / "estimate_tum.txt")  # frames 0..9, origin frame 0
-    np.testing.assert_array_equal(live.stamps_ns, offline.stamps_ns[1:])
-    np.testing.assert_allclose(live.poses, se3_inverse(offline.poses[1]) @ offline.poses[1:], atol=1e-5)
+    session = VOSession(load_checkpoint(random_checkpoint), PipelineConfig())
+    offline = run_offline(iter(frames[1:]), PipelineMotion(session)).camera_trajectory()  # origin frame 1
+    np.testing.assert_array_equal(live.stamps_ns, offline.stamps_ns)
+    np.testing.assert_allclose(live.poses, offline.poses, atol=1e-5)
 
 
 def test_live_does_not_send_a_repeated_stamp_and_matches_offline(recordings, random_checkpoint, monkeypatch):
