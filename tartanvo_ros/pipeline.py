@@ -137,8 +137,9 @@ class PipelineConfig:
     motion: str = "refined"
     """Default ``refined`` (measured: it lowers the per-frame translation-direction error of the bundled
     model from ~20 to ~1.5 deg on held-out synthetic recordings, see the README). ``network`` (the pose network), ``refined`` (robust epipolar Gauss-Newton on the same flow, started
-    from the network's motion and from the essential-matrix solution, the better kept; see
-    ``refinement.refine_motion``) or ``essential`` (classical RANSAC baseline on the same flow)."""
+    from the network's motion, from the essential-matrix solution and, for consecutive pairs, from the previous
+    pair's refined motion, the best kept; see ``refinement.refine_motion`` and ``VOSession.estimate``) or
+    ``essential`` (classical RANSAC baseline on the same flow)."""
     refine_iterations: int = 8
     correspondence_stride: int = 4
     """Use every n-th quarter-resolution flow cell in each direction for the epipolar residual and refinement."""
