@@ -43,15 +43,16 @@ __all__ = [
 
 def hat(v: npt.ArrayLike) -> FloatArray:
     """Skew-symmetric matrix ``[v]_x`` with ``[v]_x @ w == cross(v, w)``."""
-    x, y, z = np.asarray(v, dtype=np.float64).reshape(3)
+    x, y, z = np.asarray(v, dtype=np.float64).reshape(3).tolist()  # Python floats: ~2x faster to build from
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def matrix_from_rotvec(rotvec: npt.ArrayLike) -> FloatArray:
     """Rotation matrix of a rotation vector (axis * angle, radians), Rodrigues' formula."""
-    x, y, z = np.asarray(rotvec, dtype=np.float64).reshape(3).tolist()  # scalar maths: called per refinement step
+    r = np.asarray(rotvec, dtype=np.float64).reshape(3)
+    x, y, z = r.tolist()  # scalar maths: called per refinement step
     theta = math.sqrt(x * x + y * y + z * z)
-    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    k = hat(r)
     if theta < 1e-8:
         return np.eye(3) + k + 0.5 * k @ k
     return np.eye(3) + (np.sin(theta) / theta) * k + ((1.0 - np.cos(theta)) / theta**2) * (k @ k)  # NaN, not an error, for inf

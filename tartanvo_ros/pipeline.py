@@ -388,9 +388,10 @@ class VOSession:
         if self.config.motion == "refined":
             T_essential = essential_matrix_motion(matches.every(ESSENTIAL_START_SUBSAMPLE), pair.net_intrinsics,
                                                   max_iterations=ESSENTIAL_START_MAX_ITERATIONS)
+            starts = [] if T_essential is None else [T_essential]
             last = self._last_refined
-            starts = tuple(T for T in (T_essential, last[1] if last is not None and last[0] == pair.prev_stamp_ns else None)
-                           if T is not None)
+            if last is not None and last[0] == pair.prev_stamp_ns:  # the previous pair ended at this pair's first frame
+                starts.append(last[1])
             T_prev_curr, residual = refine_motion(matches, T_prev_curr, self.config.refine_iterations, extra_starts=starts)
             self._last_refined = (pair.stamp_ns, T_prev_curr)
         else:

@@ -231,10 +231,7 @@ def _essential_jacobian(rotation: FloatArray, t: FloatArray, basis: FloatArray) 
     d_e = np.empty((5, 3, 3))
     np.multiply.outer(-t, rt, out=d_e[:3])
     d_e[_AXES, :, _AXES] += rt @ t  # d_e[j, i, j] += (R^T t)_i
-    (b1x, b2x), (b1y, b2y), (b1z, b2z) = basis.tolist()
-    hats = np.array([[[0.0, -b1z, b1y], [b1z, 0.0, -b1x], [-b1y, b1x, 0.0]],
-                     [[0.0, -b2z, b2y], [b2z, 0.0, -b2x], [-b2y, b2x, 0.0]]])  # [b_1]x, [b_2]x
-    np.matmul(-rt, hats, out=d_e[3:])
+    np.matmul(-rt, np.stack((hat(basis[:, 0]), hat(basis[:, 1]))), out=d_e[3:])
     return d_e
 
 
