@@ -232,14 +232,15 @@ def run_live(
                 due = pace_from[0] + (frame.stamp_ns - pace_from[1]) * 1e-9 / config.rate
                 time.sleep(max(0.0, due - time.perf_counter()))
             with recorder.cond:
-                handled_before = recorder.handled()
                 processed_before = recorder.processed()
             encoding = "mono8" if pixels.ndim == 2 else "bgr8"
             image_pub.publish(numpy_to_image(pixels, encoding, Image, stamp_ns=frame.stamp_ns, frame_id="camera_optical_frame"))
             stamps.append(frame.stamp_ns)
             last_sent = frame.stamp_ns
             if config.rate <= 0 or origin is None:
-                _wait(recorder, lambda s=frame.stamp_ns, h=handled_before: s in recorder.odom or recorder.handled() > h,
+                # handled by count of frames sent, not by a rise of the counter: the counters lag the odometry by
+                # up to a diagnostics period, so a rise may still be the previous frame's
+                _wait(recorder, lambda s=frame.stamp_ns, n=len(stamps) - len(not_sent): s in recorder.odom or recorder.handled() >= n,
                       config.frame_timeout_s, process, f"waiting for the node to handle frame {len(stamps)}", log)
             if origin is None:
                 with recorder.cond:  # no odometry before the origin: the counters tell this frame's fate
