@@ -98,10 +98,12 @@ def flow_covariance(gray: npt.NDArray[np.uint8], grid_hw: Tuple[int, int]) -> Fl
     if gray.dtype != np.uint8 or gray.ndim != 2:
         raise ValueError(f"flow_covariance needs an (H, W) uint8 image, got {gray.dtype} {gray.shape}")
     h, w = grid_hw
-    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)  # grey levels per pixel
-    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-    sxx, sxy, syy = (np.asarray(cv2.blur(cv2.resize(p, (w, h), interpolation=cv2.INTER_AREA), (3, 3)), dtype=np.float64)
-                     for p in (gx * gx, gx * gy, gy * gy))
+    gx = cv2.Sobel(gray, cv2.CV_16S, 1, 0, ksize=3)  # 8 x the gradient in grey levels per pixel (exact integers)
+    gy = cv2.Sobel(gray, cv2.CV_16S, 0, 1, ksize=3)
+    # Each product in float32 is exact (|gx gy| < 2^24) and so is dividing by Sobel's gain squared (64).
+    sxx, sxy, syy = (np.asarray(cv2.blur(cv2.resize(cv2.multiply(a, b, scale=1.0 / 64.0, dtype=cv2.CV_32F), (w, h),
+                                                    interpolation=cv2.INTER_AREA), (3, 3)), dtype=np.float64)
+                     for a, b in ((gx, gx), (gx, gy), (gy, gy)))
     sxx += TENSOR_REGULARISER
     syy += TENSOR_REGULARISER
     gain = IMAGE_NOISE_GRAY**2 / MATCH_WINDOW_PX2 / (sxx * syy - sxy * sxy)

@@ -1,6 +1,7 @@
 """Geometric refinement and the essential-matrix baseline on exact flow of a known motion."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -164,6 +165,24 @@ def test_flow_covariance_of_a_flat_image_is_the_regularised_isotropic_bound():
     np.testing.assert_allclose(cov[0], bound, rtol=1e-6)
     np.testing.assert_allclose(cov[2], bound, rtol=1e-6)
     np.testing.assert_allclose(cov[1], 0.0, atol=1e-12)
+
+
+def test_flow_covariance_equals_the_float_gradient_formulation_bit_for_bit():
+    """The integer Sobel path is exact: the same values as float32 gradients (grey levels per pixel) and products."""
+    from tartanvo_ros.refinement import IMAGE_NOISE_GRAY, MATCH_WINDOW_PX2, TENSOR_REGULARISER, flow_covariance
+
+    rng = np.random.default_rng(3)
+    gray = rng.integers(0, 256, (448, 640)).astype(np.uint8)
+    gray[100:200, 300:] = 255  # saturated steps: the largest gradients (1020 / 8 grey levels per pixel)
+    gray[100:200, :300] = 0
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    sxx, sxy, syy = (cv2.blur(cv2.resize(p, (160, 112), interpolation=cv2.INTER_AREA), (3, 3)).astype(np.float64)
+                     for p in (gx * gx, gx * gy, gy * gy))
+    sxx += TENSOR_REGULARISER
+    syy += TENSOR_REGULARISER
+    gain = IMAGE_NOISE_GRAY**2 / MATCH_WINDOW_PX2 / (sxx * syy - sxy * sxy)
+    np.testing.assert_array_equal(flow_covariance(gray, (112, 160)), np.stack((syy * gain, -sxy * gain, sxx * gain)))
 
 
 def test_flow_covariance_is_small_across_an_edge_and_large_along_it():
