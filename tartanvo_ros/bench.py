@@ -27,7 +27,8 @@ its peak RSS is its own. Cases:
   computed by ``recommended_matching_workers`` threads at once, overlapping the motion stage, as the offline replay
   runs), ms per frame = wall time / frames (throughput) over at least ``PIPELINED_MIN_FRAMES`` frames. These run the
   pose network as the node does (``inference_backend="auto"``: ONNX Runtime when installed; the row's ``inference_backend``);
-  a ``-torch`` suffix (``default-pipeline-torch``, ``default-pipeline-pipelined-torch``) runs it on torch.
+  a ``-torch`` suffix (``default-pipeline-torch``, ``default-pipeline-pipelined-torch``) runs it on torch, a ``-lean``
+  suffix (``default-pipeline-lean``, ``default-pipeline-pipelined-lean``) with the ``balanced-lean`` DIS preset.
 
 Peak RSS is read right after the timed pairs (the FLOP-counting passes and bf16's fp32 comparison run after it).
 
@@ -56,6 +57,7 @@ import resource
 import statistics
 import sys
 import time
+from dataclasses import replace
 from queue import Empty
 from typing import Any, Callable, Dict, List
 
@@ -328,6 +330,10 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
     }
 
 
+LEAN_PRESET = "balanced-lean"
+"""The DIS preset of the ``-lean`` default-pipeline cases (the fastest one measured to keep the accuracy floors)."""
+
+
 def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[str, Any]:
     """Time one case in this process; returns its statistics (ms per pair, FLOPs, peak RSS).
 
@@ -347,16 +353,18 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             result.update(count())
         elif name.startswith("default-pipeline"):
             path = default_checkpoint_path()
+            preset = LEAN_PRESET if name.endswith("-lean") else None  # None: the checkpoint's
             if path.exists():
-                model = load_checkpoint(path, device=device_name)
+                model = load_checkpoint(path, device=device_name, dis_preset=preset)
                 result["model"] = str(path)
             else:
-                model = build_model(ModelMetadata(matcher="dis", pose_width=0.25))
+                meta = ModelMetadata(matcher="dis", pose_width=0.25)
+                model = build_model(meta if preset is None else replace(meta, dis_preset=preset))
                 result["model"] = "architecture of the default (DIS + width-0.25 pose net), random weights: bundled file missing"
             result["threads"] = threads or recommended_torch_threads(model)
             torch.set_num_threads(result["threads"])
             motion = "network" if "-network" in name else PipelineConfig.motion
-            backend = "torch" if name.endswith("-torch") else PipelineConfig.inference_backend
+            backend = "torch" if "-torch" in name else PipelineConfig.inference_backend
             session = VOSession(model, PipelineConfig(device=device_name, motion=motion, inference_backend=backend))
             result["inference_backend"] = session.inference_backend
             pipelined_case = "-pipelined" in name

@@ -59,3 +59,18 @@ def test_table_marks_throughput_rows_and_gpu_rows() -> None:
     table = bench.format_table(rows, 269.0, 225.0).splitlines()
     assert "| 25.0 | - | 40.0 |" in table[2]
     assert "n/a (GPU)" in table[3] and "900 (GPU 1200)" in table[3]
+
+
+@pytest.mark.parametrize("case, preset", [("default-pipeline-lean", "balanced-lean"), ("default-pipeline-torch", None)])
+def test_default_pipeline_cases_run_the_bundled_model_with_the_preset_their_suffix_names(
+    monkeypatch: pytest.MonkeyPatch, case: str, preset: "str | None"
+) -> None:
+    """Few frames, real pipeline: the ``-lean`` case loads the checkpoint with ``balanced-lean``, others with its own."""
+    seen = []
+    real_load = bench.load_checkpoint
+    monkeypatch.setattr(bench, "load_checkpoint", lambda *a, **k: seen.append(k.get("dis_preset")) or real_load(*a, **k))
+    monkeypatch.setattr(bench, "_setup_process", lambda *a: None)  # keep this process's thread settings
+    row = bench.run_case(case, 1, "cpu", 1)
+    assert seen == [preset] and row["case"] == case and len(row["ms"]) == 1
+    if case.endswith("-torch"):
+        assert row["inference_backend"] == "torch"

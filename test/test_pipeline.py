@@ -216,6 +216,15 @@ def test_dis_matcher_gives_each_thread_its_own_opencv_instance():
         DISMatcher("turbo")
 
 
+@pytest.mark.parametrize("preset, stride, vr_iterations", [("balanced", 4, 5), ("balanced-sparse", 6, 5), ("balanced-lean", 6, 3)])
+def test_our_dis_presets_are_opencvs_fast_preset_down_to_half_resolution_with_their_overrides(preset, stride, vr_iterations):
+    from tartanvo_ros.network.matching import create_dis
+
+    dis, fast = create_dis(preset), create_dis("fast")
+    assert (dis.getFinestScale(), dis.getPatchStride(), dis.getVariationalRefinementIterations()) == (1, stride, vr_iterations)
+    assert (dis.getPatchSize(), dis.getGradientDescentIterations()) == (fast.getPatchSize(), fast.getGradientDescentIterations())
+
+
 def test_recommended_matching_workers(random_model):
     from tartanvo_ros.pipeline import MAX_DIS_WORKERS, recommended_matching_workers
 
