@@ -7,7 +7,7 @@
     checkpoint: ""
     # Matching stage: '' = the checkpoint's own, 'network' (PWC-Net) or 'dis' (OpenCV DIS)
     matcher: ""
-    # DIS preset with the DIS matcher: '' = the checkpoint's, or one of ultrafast, fast, medium, balanced, balanced-sparse, balanced-lean ('balanced-sparse' / 'balanced-lean': ~25 / ~40 % less matching time for measured accuracy costs, README)
+    # DIS preset with the DIS matcher: '' = the checkpoint's, or one of ultrafast, fast, medium, balanced, balanced-sparse, balanced-lean ('balanced-sparse' / 'balanced-lean': ~25 / ~40 % less DIS time for measured accuracy costs, README)
     dis_preset: ""
     # Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar Gauss-Newton on the same flow) or 'essential' (classical RANSAC essential matrix on the same flow)
     motion: "refined"

@@ -57,7 +57,6 @@ import resource
 import statistics
 import sys
 import time
-from dataclasses import replace
 from queue import Empty
 from typing import Any, Callable, Dict, List
 
@@ -332,6 +331,18 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
 
 LEAN_PRESET = "balanced-lean"
 """The DIS preset of the ``-lean`` default-pipeline cases (the fastest one measured to keep the accuracy floors)."""
+DEFAULT_PRESET = "balanced"
+"""The bundled model's DIS preset, used with random weights when the bundled file is missing."""
+PIPELINE_CASE_OPTIONS = ("network", "pipelined", "torch", "lean")
+"""Suffixes a ``default-pipeline`` case name may combine, in any order (``default-pipeline-pipelined-lean``)."""
+
+
+def default_pipeline_options(name: str) -> "frozenset[str]":
+    """The suffixes of a ``default-pipeline[-...]`` case name; ``ValueError`` for an unknown or repeated one."""
+    parts = name.split("-")[2:] if name == "default-pipeline" or name.startswith("default-pipeline-") else None
+    if parts is None or any(p not in PIPELINE_CASE_OPTIONS for p in parts) or len(set(parts)) != len(parts):
+        raise ValueError(f"unknown case {name!r}: default-pipeline takes the suffixes {', '.join(PIPELINE_CASE_OPTIONS)}")
+    return frozenset(parts)
 
 
 def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[str, Any]:
@@ -352,22 +363,23 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             result["peak_rss_mb"] = _peak_rss_mb()  # before the FLOP-counting passes
             result.update(count())
         elif name.startswith("default-pipeline"):
+            options = default_pipeline_options(name)
             path = default_checkpoint_path()
-            preset = LEAN_PRESET if name.endswith("-lean") else None  # None: the checkpoint's
+            preset = LEAN_PRESET if "lean" in options else None  # None: the checkpoint's
             if path.exists():
                 model = load_checkpoint(path, device=device_name, dis_preset=preset)
                 result["model"] = str(path)
             else:
-                meta = ModelMetadata(matcher="dis", pose_width=0.25)
-                model = build_model(meta if preset is None else replace(meta, dis_preset=preset))
+                model = build_model(ModelMetadata(matcher="dis", pose_width=0.25, dis_preset=preset or DEFAULT_PRESET))
                 result["model"] = "architecture of the default (DIS + width-0.25 pose net), random weights: bundled file missing"
+            result["dis_preset"] = model.flowNet.preset
             result["threads"] = threads or recommended_torch_threads(model)
             torch.set_num_threads(result["threads"])
-            motion = "network" if "-network" in name else PipelineConfig.motion
-            backend = "torch" if "-torch" in name else PipelineConfig.inference_backend
+            motion = "network" if "network" in options else PipelineConfig.motion
+            backend = "torch" if "torch" in options else PipelineConfig.inference_backend
             session = VOSession(model, PipelineConfig(device=device_name, motion=motion, inference_backend=backend))
             result["inference_backend"] = session.inference_backend
-            pipelined_case = "-pipelined" in name
+            pipelined_case = "pipelined" in options
             frames_np, k = _rendered_frames(max(repeats, PIPELINED_MIN_FRAMES) + 2 if pipelined_case else repeats + 2)
             if pipelined_case:
                 # as the offline replay (each case runs in its own process)

@@ -48,7 +48,7 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("matcher", "", "Matching stage: '' = the checkpoint's own, 'network' (PWC-Net) or 'dis' (OpenCV DIS)",
               choices=("", "network", "dis")),
     ParamSpec("dis_preset", "", "DIS preset with the DIS matcher: '' = the checkpoint's, or one of " + ", ".join(DIS_PRESETS)
-              + " ('balanced-sparse' / 'balanced-lean': ~25 / ~40 % less matching time for measured accuracy costs, README)",
+              + " ('balanced-sparse' / 'balanced-lean': ~25 / ~40 % less DIS time for measured accuracy costs, README)",
               choices=("",) + tuple(DIS_PRESETS)),
     ParamSpec("motion", "refined", "Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar "
               "Gauss-Newton on the same flow) or 'essential' (classical RANSAC essential matrix on the same flow)",

@@ -100,7 +100,8 @@ def flow_covariance(gray: npt.NDArray[np.uint8], grid_hw: Tuple[int, int]) -> Fl
     h, w = grid_hw
     gx = cv2.Sobel(gray, cv2.CV_16S, 1, 0, ksize=3)  # 8 x the gradient in grey levels per pixel (exact integers)
     gy = cv2.Sobel(gray, cv2.CV_16S, 0, 1, ksize=3)
-    # Each product in float32 is exact (|gx gy| < 2^24) and so is dividing by Sobel's gain squared (64).
+    # Each product in float32 is exact (3x3 Sobel: |gx gy| <= 1020^2 < 2^24; not so with ksize 5), and so is dividing
+    # by Sobel's gain squared (64): the same values as float gradients in grey levels per pixel.
     sxx, sxy, syy = (np.asarray(cv2.blur(cv2.resize(cv2.multiply(a, b, scale=1.0 / 64.0, dtype=cv2.CV_32F), (w, h),
                                                     interpolation=cv2.INTER_AREA), (3, 3)), dtype=np.float64)
                      for a, b in ((gx, gx), (gx, gy), (gy, gy)))

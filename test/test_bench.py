@@ -61,16 +61,31 @@ def test_table_marks_throughput_rows_and_gpu_rows() -> None:
     assert "n/a (GPU)" in table[3] and "900 (GPU 1200)" in table[3]
 
 
-@pytest.mark.parametrize("case, preset", [("default-pipeline-lean", "balanced-lean"), ("default-pipeline-torch", None)])
+@pytest.mark.parametrize("name, options", [
+    ("default-pipeline", set()),
+    ("default-pipeline-pipelined-lean", {"pipelined", "lean"}),
+    ("default-pipeline-lean-torch", {"lean", "torch"}),
+    ("default-pipeline-pipelined-lean-torch", {"pipelined", "lean", "torch"}),
+    ("default-pipeline-network", {"network"}),
+])
+def test_default_pipeline_case_suffixes_combine_in_any_order(name: str, options: set) -> None:
+    assert bench.default_pipeline_options(name) == options
+
+
+@pytest.mark.parametrize("name", ["default-pipeline-fast", "default-pipeline-lean-lean", "default-pipelinelean", "default-pipeline-"])
+def test_an_unknown_default_pipeline_suffix_is_refused(name: str) -> None:
+    with pytest.raises(ValueError, match="unknown case"):
+        bench.default_pipeline_options(name)
+
+
+@pytest.mark.parametrize("case, preset, backend", [("default-pipeline-lean-torch", "balanced-lean", "torch"),
+                                                   ("default-pipeline", "balanced", None)])
 def test_default_pipeline_cases_run_the_bundled_model_with_the_preset_their_suffix_names(
-    monkeypatch: pytest.MonkeyPatch, case: str, preset: "str | None"
+    monkeypatch: pytest.MonkeyPatch, case: str, preset: str, backend: "str | None"
 ) -> None:
-    """Few frames, real pipeline: the ``-lean`` case loads the checkpoint with ``balanced-lean``, others with its own."""
-    seen = []
-    real_load = bench.load_checkpoint
-    monkeypatch.setattr(bench, "load_checkpoint", lambda *a, **k: seen.append(k.get("dis_preset")) or real_load(*a, **k))
+    """Few frames, real pipeline: the row records the DIS preset and the backend the session actually ran."""
     monkeypatch.setattr(bench, "_setup_process", lambda *a: None)  # keep this process's thread settings
     row = bench.run_case(case, 1, "cpu", 1)
-    assert seen == [preset] and row["case"] == case and len(row["ms"]) == 1
-    if case.endswith("-torch"):
-        assert row["inference_backend"] == "torch"
+    assert row["dis_preset"] == preset and row["case"] == case and len(row["ms"]) == 1
+    if backend is not None:
+        assert row["inference_backend"] == backend
