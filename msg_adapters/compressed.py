@@ -22,7 +22,8 @@ from msg_adapters.image import _BAYER_TO_BGR, _check_bayer_size, _cvt, _data_as_
 UInt8Array = npt.NDArray[np.uint8]
 
 CODECS: tuple[str, ...] = ("jpeg", "png")
-"""Codecs :func:`numpy_to_compressed_image` writes; decoding accepts whatever ``cv2.imdecode`` reads (also webp, ...)."""
+"""Codecs :func:`numpy_to_compressed_image` writes and decoding accepts (what image_transport's compressed transport
+writes); other data (WebP, TIFF, ...) is refused before decoding, since its size cannot be checked from a header."""
 _CODEC_ALIASES = {"jpg": "jpeg"}
 TRANSPORT_SUFFIX = "compressed"
 """The name image_transport's compressed transport appends to the base image topic (``/cam/image_raw/compressed``)."""
@@ -111,7 +112,8 @@ def compressed_image_to_numpy(msg: object, max_pixels: int = MAX_DECODED_PIXELS)
     """The decoded pixels as stored: ``(H, W)`` or ``(H, W, 3|4)`` (BGR/BGRA order), uint8 or uint16.
 
     Raises :class:`ImageDecodeError` when ``data`` is empty, not a readable image of its codec, or its PNG/JPEG
-    header claims more than ``max_pixels`` pixels (checked before decoding).
+    header claims more than ``max_pixels`` pixels (checked before decoding); :class:`UnsupportedEncodingError` when it
+    names another codec and is not PNG or JPEG data (nothing else is decoded: its size could not be bounded first).
     """
     return _decode(msg, parse_compressed_format(get_field(msg, "format")), max_pixels)
 
@@ -122,7 +124,13 @@ def _decode(msg: object, fmt: CompressedFormat, max_pixels: int = MAX_DECODED_PI
     if data.size == 0:
         raise ImageDecodeError("CompressedImage.data is empty")
     size = encoded_image_size(data)
-    if size is not None and size[0] * size[1] > max_pixels:
+    if size is None:
+        what = (f"CompressedImage.data ({data.size} bytes, format {get_field(msg, 'format')!r}) is not PNG or JPEG data "
+                f"with a readable size header (starts with {data[:8].tobytes()!r}): not decoded")
+        if fmt.codec and fmt.codec not in CODECS:
+            raise UnsupportedEncodingError(f"{what}; only {' and '.join(CODECS)} are read")
+        raise ImageDecodeError(what)
+    if size[0] * size[1] > max_pixels:
         raise ImageDecodeError(
             f"CompressedImage header claims {size[0]}x{size[1]} pixels ({data.size} bytes of data), more than "
             f"{max_pixels}: not decoded"

@@ -275,6 +275,17 @@ def test_a_header_claiming_a_huge_image_is_rejected_before_decoding(msg_type):
     assert msg_adapters.compressed_image_to_mono8_or_bgr8(small, max_pixels=64).shape == (8, 8)
 
 
+@pytest.mark.parametrize(("ext", "fmt", "error"), [(".webp", "webp", UnsupportedEncodingError),
+                                                   (".webp", "jpeg", ImageDecodeError),
+                                                   (".tiff", "", ImageDecodeError)])
+def test_data_that_is_not_png_or_jpeg_is_refused_before_decoding(msg_type, ext, fmt, error):
+    """Other codecs have no header to bound the decoded size by: a few kB of lossless WebP can hold 16000x16000."""
+    data = _encoded(np.zeros((16, 16), np.uint8), ext)
+    assert cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED).shape[:2] == (16, 16)  # OpenCV would read it
+    with pytest.raises(error, match="is not PNG or JPEG data with a readable size header .*: not decoded"):
+        msg_adapters.compressed_image_to_mono8_or_bgr8(_raw_msg(msg_type, fmt, data))
+
+
 def test_a_jpeg_frame_header_after_long_app_segments_is_still_read():
     """The bound cannot be bypassed by putting > 64 KiB of APPn data before the frame header."""
     from msg_adapters.compressed import encoded_image_size
