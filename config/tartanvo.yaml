@@ -43,9 +43,9 @@
     qos_depth: 5
     # 'auto': images are rectified if the image topic's last name starts with image_rect, else they are undistorted when CameraInfo has distortion; 'true': never undistort; 'false': always treat as raw
     rectified_input: "auto"
-    # Focal length x (px) used without CameraInfo; 0 = not set (wait for CameraInfo)
+    # Focal length x (px) used without CameraInfo; 0 = not set (wait for CameraInfo), else at least 0.001
     fx: 0.0
-    # Focal length y (px) used without CameraInfo; 0 = not set
+    # Focal length y (px) used without CameraInfo; 0 = not set, else at least 0.001
     fy: 0.0
     # Principal point x (px) used without CameraInfo
     cx: 0.0

@@ -270,11 +270,13 @@ class TartanVONode(Node):
                 self._camera_epoch += 1
                 self._restart_pairing(self._generation)
             self._stats.camera_model_built()
-            self.get_logger().info(
-                f"camera model from CameraInfo: {msg.width}x{msg.height}, distortion {msg.distortion_model or 'none'}, "
-                f"{'input treated as rectified' if self._camera.already_rectified else 'undistorted when needed'}"
-                + ("; pairing restarts" if replaces else "")
-            )
+            text = (f"camera model from CameraInfo: {msg.width}x{msg.height}, distortion {msg.distortion_model or 'none'}, "
+                    f"{'input treated as rectified' if self._camera.already_rectified else 'undistorted when needed'}")
+            if replaces:  # throttled: CameraInfos that keep changing (two cameras on one topic) would log every message
+                self._log_throttled("camera_model", f"{text}; it replaces the previous model and pairing restarts "
+                                                    "(if this repeats, is more than one camera publishing this CameraInfo?)")
+            else:
+                self.get_logger().info(text)
 
     def _watch_latched_camera_info(self) -> None:
         """Add the transient-local subscription once a latched (transient-local, reliable) publisher appears.

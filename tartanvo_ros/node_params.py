@@ -14,6 +14,8 @@ from typing import Mapping, Optional, Sequence, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
+from msg_adapters.camera import MIN_FOCAL_PX
+
 from .errors import TartanVOError
 from .geometry import make_transform, matrix_from_quat_xyzw
 from .network.matching import DIS_PRESETS
@@ -86,9 +88,10 @@ PARAMS: Tuple[ParamSpec, ...] = (
               "'auto': images are rectified if the image topic's last name starts with image_rect, else they are "
               "undistorted when CameraInfo has distortion; 'true': never undistort; 'false': always treat as raw",
               choices=("auto", "true", "false")),
-    ParamSpec("fx", 0.0, "Focal length x (px) used without CameraInfo; 0 = not set (wait for CameraInfo)",
+    ParamSpec("fx", 0.0, "Focal length x (px) used without CameraInfo; 0 = not set (wait for CameraInfo), else at "
+              "least 0.001", float_range=(0.0, 1.0e6)),
+    ParamSpec("fy", 0.0, "Focal length y (px) used without CameraInfo; 0 = not set, else at least 0.001",
               float_range=(0.0, 1.0e6)),
-    ParamSpec("fy", 0.0, "Focal length y (px) used without CameraInfo; 0 = not set", float_range=(0.0, 1.0e6)),
     ParamSpec("cx", 0.0, "Principal point x (px) used without CameraInfo", float_range=(-1.0e6, 1.0e6)),
     ParamSpec("cy", 0.0, "Principal point y (px) used without CameraInfo", float_range=(-1.0e6, 1.0e6)),
     ParamSpec("distortion", [0.0] * 5, "plumb_bob D [k1, k2, p1, p2, k3] of the fx/fy/cx/cy camera (raw images are "
@@ -243,6 +246,8 @@ def config_from_values(values: Mapping[str, ParamValue]) -> NodeConfig:
         problems.append(f"distortion needs the 5 plumb_bob coefficients [k1, k2, p1, p2, k3], got {len(distortion)}")
     if (fx > 0) != (fy > 0):
         problems.append(f"set both fx and fy (> 0) or neither, got fx={fx}, fy={fy}")
+    elif 0 < min(fx, fy) < MIN_FOCAL_PX:
+        problems.append(f"fx and fy must be at least {MIN_FOCAL_PX:g} px (as a CameraInfo's), got fx={fx}, fy={fy}")
     speed, step = float(merged["fixed_speed_mps"]), float(merged["fixed_step_m"])  # type: ignore[arg-type]
     if merged["scale_source"] == "fixed" and (speed > 0) == (step > 0):
         problems.append(

@@ -101,6 +101,26 @@ def test_camera_model_rebuilt_only_when_camera_info_changes(make_graph, frames):
     assert g.counter("camera_model_builds") == 2
 
 
+def test_camera_infos_that_keep_changing_log_a_throttled_warning_not_a_line_each(make_graph):
+    """Two cameras' CameraInfos on one topic: every change rebuilds the model (counted), but the log is throttled."""
+    g = make_graph()
+    lines = []
+
+    class Recorder:
+        def info(self, text: str) -> None:
+            lines.append(("info", text))
+
+        def warning(self, text: str) -> None:
+            lines.append(("warning", text))
+
+    g.node.get_logger = lambda: Recorder()
+    for i in range(6):
+        g.node._on_camera_info(camera_info_msg(T0_NS, fx=300.0 if i % 2 else 250.0))
+    assert g.node._stats.snapshot(time.monotonic()).camera_model_builds == 6
+    assert [level for level, _ in lines] == ["info", "warning"]
+    assert "replaces the previous model and pairing restarts" in lines[1][1]
+
+
 def test_changed_camera_info_restarts_pairing(make_graph, frames):
     """A rebuilt camera model restarts pairing: no odometry for the pair spanning the change, nor for a pair whose
     first frame was prepared under the old model while the change landed; the pairs after it are published."""

@@ -52,6 +52,7 @@ def test_defaults_are_valid_and_default_extrinsic_is_the_optical_relation():
         ({"max_gap_s": float("nan")}, "max_gap_s"),
         ({"max_gap_s": -1.0}, "max_gap_s"),
         ({"fx": 300.0}, "fx and fy"),
+        ({"fx": 1e-4, "fy": 1e-4}, "at least 0.001 px"),
         ({"scale_source": "fixed"}, "exactly one"),
         ({"scale_source": "fixed", "fixed_speed_mps": 1.0, "fixed_step_m": 0.1}, "exactly one"),
         ({"camera_to_base": [0.0, 0.0, 1.0]}, "6 values"),
