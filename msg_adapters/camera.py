@@ -232,6 +232,16 @@ class CameraModel:
             map1, map2 = cv2.initUndistortRectifyMap(self.K, self.D, self.R, new_k, size, cv2.CV_16SC2)
         return np.asarray(map1, dtype=np.int16), np.asarray(map2, dtype=np.uint16)
 
+    def rectified_coverage(self) -> float:
+        """Fraction of the rectified image's pixels whose source lies inside the raw image (1.0 when
+        :attr:`needs_rectification` is False); the rest of :meth:`rectify_image`'s output is black. A calibration whose
+        D or P does not belong to its K (e.g. ``k1 = 1e30``) gives nearly 0."""
+        if not self.needs_rectification:
+            return 1.0
+        xy = self.rectification_maps[0]
+        inside = (xy[..., 0] >= 0) & (xy[..., 0] < self.width) & (xy[..., 1] >= 0) & (xy[..., 1] < self.height)
+        return float(np.count_nonzero(inside)) / float(inside.size)
+
     def rectify_image(self, image: npt.NDArray[Any], interpolation: int = cv2.INTER_LINEAR) -> npt.NDArray[Any]:
         """Raw ``(height, width[, C])`` image -> rectified image with :attr:`rectified_intrinsics`.
 

@@ -15,11 +15,17 @@ import numpy as np
 import numpy.typing as npt
 
 from msg_adapters import CameraModel, is_rectified_topic
+from msg_adapters.errors import CameraInfoError
 
 from .errors import TartanVOError
 from .preprocess import Intrinsics
 
 UInt8Image = npt.NDArray[np.uint8]
+
+
+MIN_RECTIFIED_COVERAGE = 0.25
+"""A CameraInfo whose rectification maps less than this fraction of each frame inside the raw image is refused
+(calibrated cameras keep most of it even with alpha = 1; far less means D or P does not belong to K)."""
 
 
 class FrameRejected(TartanVOError):
@@ -68,6 +74,8 @@ class CameraState:
         self._param_d = tuple(float(v) for v in distortion)
         self._lock = threading.Lock()
         self._info_key: Optional[Tuple[Any, ...]] = None
+        self._rejected_key: Optional[Tuple[Any, ...]] = None
+        self._rejection: Optional[CameraInfoError] = None
         self._info_model: Optional[CameraModel] = None
         self._param_model: Optional[CameraModel] = None
 
@@ -81,14 +89,28 @@ class CameraState:
         return self._param_model is not None
 
     def update_camera_info(self, msg: Any) -> bool:
-        """Take a CameraInfo; True if the model was rebuilt (content changed). Raises ``CameraInfoError``.
+        """Take a CameraInfo; True if the model was rebuilt (content changed). Raises ``CameraInfoError``, also when
+        rectifying with it would leave less than ``MIN_RECTIFIED_COVERAGE`` of each frame (its D or P does not fit
+        its K).
 
-        A rejected CameraInfo leaves the last valid model in use.
+        A rejected CameraInfo leaves the last valid model in use (the same content again is refused without rework).
         """
         key = camera_info_key(msg)
         if key == self._info_key:
             return False
-        model = CameraModel.from_camera_info(msg)
+        if key == self._rejected_key and self._rejection is not None:
+            raise self._rejection
+        try:
+            model = CameraModel.from_camera_info(msg)
+            coverage = 1.0 if self.already_rectified else model.rectified_coverage()
+            if coverage < MIN_RECTIFIED_COVERAGE:
+                raise CameraInfoError(
+                    f"rectifying with this CameraInfo keeps only {100 * coverage:.1f} % of each image (the rest maps "
+                    f"outside the raw image): its distortion or P does not fit its K (D={model.D.tolist()})"
+                )
+        except CameraInfoError as exc:
+            self._rejected_key, self._rejection = key, exc
+            raise
         with self._lock:
             self._info_model, self._info_key = model, key
         return True

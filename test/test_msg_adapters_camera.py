@@ -372,3 +372,18 @@ def test_random_camera_info_gives_a_model_or_our_error(
     assert model.width > 0 and model.height > 0
     assert model.K[0, 0] > 0 and model.K[1, 1] > 0 and np.all(np.isfinite(model.P))
     assert model.undistort_points([[1.0, 1.0]]).shape == (1, 2)
+
+
+def test_rectified_coverage_is_the_fraction_of_the_rectified_image_that_maps_into_the_raw_image():
+    import dataclasses
+
+    model = CameraModel.from_intrinsics(458.654, 457.296, 367.215, 248.375, 752, 480)  # EuRoC cam0
+    assert model.rectified_coverage() == 1.0  # nothing to remap
+    euroc = dataclasses.replace(model, D=np.array([-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0]),
+                                distortion_model="plumb_bob")
+    assert euroc.rectified_coverage() > 0.99  # barrel distortion, P = K: the rectified image lies inside the raw one
+    shifted = dataclasses.replace(model, P=np.array([[458.654, 0.0, 367.215 + 376.0, 0.0], [0.0, 457.296, 248.375, 0.0],
+                                                      [0.0, 0.0, 1.0, 0.0]]))  # principal point moved by half the width
+    assert shifted.rectified_coverage() == pytest.approx(0.5, abs=0.01)
+    absurd = dataclasses.replace(model, D=np.array([1e30, 0.0, 0.0, 0.0, 0.0]), distortion_model="plumb_bob")
+    assert absurd.rectified_coverage() < 0.01

@@ -262,6 +262,29 @@ def test_camera_model_is_rebuilt_only_when_camera_info_changes():
     assert k.fx == 300.0 and frame.shape == (240, 320, 3)
 
 
+def test_a_camera_info_whose_rectification_blacks_out_the_image_is_refused_once_and_the_last_model_kept(monkeypatch):
+    from msg_adapters import CameraModel
+    from msg_adapters.errors import CameraInfoError
+    from tartanvo_ros.node_camera import MIN_RECTIFIED_COVERAGE
+
+    cam = CameraState("auto", "/cam0/image_raw", None)
+    assert cam.update_camera_info(camera_info_msg(1, fx=300.0)) is True
+    builds = []
+    real = CameraModel.from_camera_info
+    monkeypatch.setattr(CameraModel, "from_camera_info", classmethod(lambda cls, m: builds.append(1) or real(m)))
+    for _ in range(3):  # the same bad content again: refused without rebuilding its maps
+        with pytest.raises(CameraInfoError, match=r"keeps only 0\.0 % of each image .*does not fit its K"):
+            cam.update_camera_info(camera_info_msg(2, d=[1e30, 0.0, 0.0, 0.0, 0.0]))
+    assert len(builds) == 1
+    _, k = cam.prepare(np.zeros((240, 320, 3), np.uint8))
+    assert k.fx == 300.0  # the last valid model
+    strong = CameraModel.from_camera_info(camera_info_msg(3, d=[0.5, 0.3, 0.0, 0.0, 0.0]))  # pincushion, black corners
+    assert MIN_RECTIFIED_COVERAGE < strong.rectified_coverage() < 1.0
+    assert cam.update_camera_info(camera_info_msg(3, d=[0.5, 0.3, 0.0, 0.0, 0.0])) is True
+    assert CameraState("true", "/cam0/image_rect", None).update_camera_info(camera_info_msg(4, d=[1e30, 0.0, 0.0, 0.0, 0.0]))
+    # an already rectified topic is not remapped, so its D does not matter
+
+
 def test_camera_state_rejects_what_it_cannot_use():
     cam = CameraState("auto", "/image", None)
     with pytest.raises(FrameRejected) as exc:
