@@ -63,9 +63,6 @@ except ImportError:
 NODE_NAME = "tartanvo_node"
 LOG_PERIOD_S = 5.0
 TF_LOOKUP_TIMEOUT_S = 2.0
-BACKWARD_RESTART_FRAMES = 3
-"""This many consecutive frames stamped at or before the previous accepted frame (within max_gap_s) restart pairing at
-the last of them: the previous frame's stamp was the outlier (e.g. stamped in the future), not theirs."""
 LATCHED_WATCH_PERIOD_S = 0.5
 LATCHED_CAMERA_INFO_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -155,7 +152,6 @@ class TartanVONode(Node):
         self._cov = self._cov_params(self._config)
         self._pose_cov = np.zeros((6, 6))
         self._last_stamp_ns: Optional[int] = None
-        self._backward_frames = 0  # consecutive frames rejected as stamped at or before the previous one
         self._extrinsic_resolved = False
         self._state_lock = threading.Lock()
         self._generation = 0
@@ -394,16 +390,7 @@ class TartanVONode(Node):
                 return None
             last = self._last_stamp_ns
             if last is not None and last - self._config.max_gap_ns <= stamp_ns <= last:
-                self._backward_frames += 1
-                if self._backward_frames < BACKWARD_RESTART_FRAMES:
-                    raise FrameRejected("bad_stamp", f"stamp {stamp_ns} ns is not after the previous frame's {last} ns")
-                self._stats.gap_restart()
-                self._log_throttled("backwards", f"{self._backward_frames} frames in a row stamped before the previous "
-                                                 f"frame ({last} ns, {(last - stamp_ns) * 1e-9:.3f} s later than this one): "
-                                                 "that stamp was the outlier, pairing restarts here")
-                self._session.reset()
-                last = None
-            self._backward_frames = 0
+                raise FrameRejected("bad_stamp", f"stamp {stamp_ns} ns is not after the previous frame's {last} ns")
             if last is not None and abs(stamp_ns - last) > self._config.max_gap_ns:
                 # forwards: a gap; backwards by more than max_gap_s: a time jump (a looped bag, a restarted clock)
                 jump = "gap of" if stamp_ns > last else "time jumped back by"

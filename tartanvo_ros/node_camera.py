@@ -23,9 +23,10 @@ from .preprocess import Intrinsics
 UInt8Image = npt.NDArray[np.uint8]
 
 
-MIN_RECTIFIED_COVERAGE = 0.25
-"""A CameraInfo whose rectification maps less than this fraction of each frame inside the raw image is refused
-(calibrated cameras keep most of it even with alpha = 1; far less means D or P does not belong to K)."""
+MIN_RECTIFIED_COVERAGE = 0.1
+"""A CameraInfo whose rectification maps less than this fraction of each frame inside the raw image is refused: D or
+P does not belong to K. (Calibrations measured in a review kept >= 0.58 with alpha = 1, fisheyes >= 0.97, the right
+camera of a stereo pair verged by 17 deg 0.23.)"""
 
 
 class FrameRejected(TartanVOError):
@@ -75,7 +76,7 @@ class CameraState:
         self._lock = threading.Lock()
         self._info_key: Optional[Tuple[Any, ...]] = None
         self._rejected_key: Optional[Tuple[Any, ...]] = None
-        self._rejection: Optional[CameraInfoError] = None
+        self._rejection: Optional[str] = None  # why the content of _rejected_key was refused
         self._info_model: Optional[CameraModel] = None
         self._param_model: Optional[CameraModel] = None
 
@@ -90,7 +91,7 @@ class CameraState:
 
     def update_camera_info(self, msg: Any) -> bool:
         """Take a CameraInfo; True if the model was rebuilt (content changed). Raises ``CameraInfoError``, also when
-        rectifying with it would leave less than ``MIN_RECTIFIED_COVERAGE`` of each frame (its D or P does not fit
+        rectifying with it would keep less than ``MIN_RECTIFIED_COVERAGE`` of each frame (its D or P does not fit
         its K).
 
         A rejected CameraInfo leaves the last valid model in use (the same content again is refused without rework).
@@ -99,7 +100,7 @@ class CameraState:
         if key == self._info_key:
             return False
         if key == self._rejected_key and self._rejection is not None:
-            raise self._rejection
+            raise CameraInfoError(self._rejection)  # a new exception: re-raising one object would grow its traceback
         try:
             model = CameraModel.from_camera_info(msg)
             coverage = 1.0 if self.already_rectified else model.rectified_coverage()
@@ -109,7 +110,7 @@ class CameraState:
                     f"outside the raw image): its distortion or P does not fit its K (D={model.D.tolist()})"
                 )
         except CameraInfoError as exc:
-            self._rejected_key, self._rejection = key, exc
+            self._rejected_key, self._rejection = key, str(exc)
             raise
         with self._lock:
             self._info_model, self._info_key = model, key

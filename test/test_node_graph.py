@@ -403,23 +403,6 @@ def test_repeated_and_backwards_stamps_do_not_corrupt_the_trajectory(make_graph,
         assert_finite_odometry(m)
 
 
-def test_one_frame_stamped_in_the_future_costs_a_few_frames_not_max_gap(make_graph, frames):
-    """After a frame stamped 0.8 s ahead, the next frames look stamped backwards: the first BACKWARD_RESTART_FRAMES - 1
-    are dropped, the next restarts pairing, and tracking goes on long before the stream reaches the outlier's stamp."""
-    from tartanvo_ros.node import BACKWARD_RESTART_FRAMES
-
-    g = make_graph()
-    run_frames(g, frames[:2])
-    g.send_and_wait(frames[2], T0_NS + 10 * DT_NS, 3)  # the outlier: 0.8 s ahead of the stream (max_gap_s is 1 s)
-    for i in range(BACKWARD_RESTART_FRAMES + 1):  # stamps 2, 3, 4, 5 (x DT): before the outlier's
-        g.send_and_wait(frames[3 + i % 2], T0_NS + (2 + i) * DT_NS, 4 + i)
-    assert g.counter("bad_stamp") == BACKWARD_RESTART_FRAMES - 1 and g.counter("gap_restarts") == 1
-    odom = wait_odom(g, 3)
-    assert [stamp_of(m) for m in odom] == [T0_NS + DT_NS, T0_NS + 10 * DT_NS, T0_NS + (2 + BACKWARD_RESTART_FRAMES) * DT_NS]
-    for m in odom:
-        assert_finite_odometry(m)
-
-
 def test_long_gap_restarts_pairing(make_graph, frames):
     g = make_graph({"max_gap_s": 0.5})
     run_frames(g, frames[:2])

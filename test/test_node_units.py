@@ -272,10 +272,12 @@ def test_a_camera_info_whose_rectification_blacks_out_the_image_is_refused_once_
     builds = []
     real = CameraModel.from_camera_info
     monkeypatch.setattr(CameraModel, "from_camera_info", classmethod(lambda cls, m: builds.append(1) or real(m)))
-    for _ in range(3):  # the same bad content again: refused without rebuilding its maps
-        with pytest.raises(CameraInfoError, match=r"keeps only 0\.0 % of each image .*does not fit its K"):
+    errors = []
+    for _ in range(3):  # the same bad content again: refused without rebuilding its maps, each time a new exception
+        with pytest.raises(CameraInfoError, match=r"keeps only 0\.0 % of each image .*does not fit its K") as exc:
             cam.update_camera_info(camera_info_msg(2, d=[1e30, 0.0, 0.0, 0.0, 0.0]))
-    assert len(builds) == 1
+        errors.append(exc.value)
+    assert len(builds) == 1 and len({id(e) for e in errors}) == 3  # re-raising one object would grow its traceback
     _, k = cam.prepare(np.zeros((240, 320, 3), np.uint8))
     assert k.fx == 300.0  # the last valid model
     strong = CameraModel.from_camera_info(camera_info_msg(3, d=[0.5, 0.3, 0.0, 0.0, 0.0]))  # pincushion, black corners
