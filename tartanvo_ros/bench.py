@@ -64,7 +64,7 @@ import cv2
 import numpy as np
 import torch
 
-from .checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
+from .checkpoint import BUNDLED_DIS_PRESET, ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 from .device import DeviceError, resolve_device
 from .network import VONet, correlation, correlation_reference
 from .network.onnx_backend import OnnxEncoder, OnnxPoseNet, wants_onnxruntime
@@ -331,8 +331,6 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
 
 LEAN_PRESET = "balanced-lean"
 """The DIS preset of the ``-lean`` default-pipeline cases (the fastest one measured to keep the accuracy floors)."""
-DEFAULT_PRESET = "balanced"
-"""The bundled model's DIS preset, used with random weights when the bundled file is missing."""
 PIPELINE_CASE_OPTIONS = ("network", "pipelined", "torch", "lean")
 """Suffixes a ``default-pipeline`` case name may combine, in any order (``default-pipeline-pipelined-lean``)."""
 
@@ -370,7 +368,7 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
                 model = load_checkpoint(path, device=device_name, dis_preset=preset)
                 result["model"] = str(path)
             else:
-                model = build_model(ModelMetadata(matcher="dis", pose_width=0.25, dis_preset=preset or DEFAULT_PRESET))
+                model = build_model(ModelMetadata(matcher="dis", pose_width=0.25, dis_preset=preset or BUNDLED_DIS_PRESET))
                 result["model"] = "architecture of the default (DIS + width-0.25 pose net), random weights: bundled file missing"
             result["dis_preset"] = model.flowNet.preset
             result["threads"] = threads or recommended_torch_threads(model)

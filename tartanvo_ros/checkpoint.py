@@ -220,6 +220,10 @@ def atomic_torch_save(obj: object, path: Path) -> None:
         raise
 
 
+BUNDLED_DIS_PRESET = "balanced"
+"""The DIS preset in the bundled model's metadata (what a random-weight stand-in for it uses when the file is missing)."""
+
+
 def default_checkpoint_path() -> Path:
     """The model bundled with the package (DIS matcher + our trained pose network)."""
     return Path(__file__).resolve().parent / "models" / "tartanvo_ros_default.pt"

@@ -209,3 +209,9 @@ def test_bad_metadata_values_are_checkpoint_errors(tmp_path, field, value, match
     torch.save(payload, path)
     with pytest.raises(CheckpointError, match=match):
         load_checkpoint(path)
+
+
+def test_the_bundled_model_uses_the_dis_preset_its_stand_ins_assume():
+    from tartanvo_ros.checkpoint import BUNDLED_DIS_PRESET, default_checkpoint_path
+
+    assert load_checkpoint(default_checkpoint_path()).metadata.dis_preset == BUNDLED_DIS_PRESET

@@ -58,13 +58,13 @@ def make_recording(folder: Path, frames: int, distinct: int, seed: int = 0) -> P
 
 
 def _model(checkpoint: Optional[Path], dis_preset: Optional[str]) -> tuple[Any, str]:
-    from tartanvo_ros.checkpoint import ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
+    from tartanvo_ros.checkpoint import BUNDLED_DIS_PRESET, ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 
     path = checkpoint or default_checkpoint_path()
     if path.exists():
         model = load_checkpoint(path, dis_preset=dis_preset)
         return model, f"{path} (DIS {model.metadata.dis_preset})" if model.metadata.matcher == "dis" else str(path)
-    meta = ModelMetadata(matcher="dis", pose_width=0.25, trained_on="random init (benchmark)", dis_preset=dis_preset or "balanced")
+    meta = ModelMetadata(matcher="dis", pose_width=0.25, trained_on="random init (benchmark)", dis_preset=dis_preset or BUNDLED_DIS_PRESET)
     model = build_model(meta)
     setattr(model, "metadata", meta)  # as load_checkpoint does
     return model.eval(), "random weights, DIS matcher, pose_width 0.25 (bundled model not installed)"
@@ -109,6 +109,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
     """Build the recording in a temp folder, time the stages, return the numbers."""
     import torch
 
+    from tartanvo_ros.checkpoint import BUNDLED_DIS_PRESET
     from tartanvo_ros.pipeline import (
         PipelineConfig,
         VOSession,
@@ -129,7 +130,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
             read_rectify_s = time.perf_counter() - start
             pair = [rectified_input(frame)[0] for frame in itertools.islice(recording.frames(), 2)]
         model, model_desc = _model(checkpoint, dis_preset)
-        reference_preset = model.metadata.dis_preset if model.metadata.matcher == "dis" else "balanced"
+        reference_preset = model.metadata.dis_preset if model.metadata.matcher == "dis" else BUNDLED_DIS_PRESET
         reference_before = dis_reference_ms(pair[0], pair[1], reference_preset)
         threads = threads or recommended_torch_threads(model)
         torch.set_num_threads(threads)
