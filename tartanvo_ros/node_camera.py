@@ -75,8 +75,7 @@ class CameraState:
         self._param_d = tuple(float(v) for v in distortion)
         self._lock = threading.Lock()
         self._info_key: Optional[Tuple[Any, ...]] = None
-        self._rejected_key: Optional[Tuple[Any, ...]] = None
-        self._rejection: Optional[str] = None  # why the content of _rejected_key was refused
+        self._rejected: Optional[Tuple[Tuple[Any, ...], str]] = None  # the last refused content's key and why
         self._info_model: Optional[CameraModel] = None
         self._param_model: Optional[CameraModel] = None
 
@@ -99,8 +98,8 @@ class CameraState:
         key = camera_info_key(msg)
         if key == self._info_key:
             return False
-        if key == self._rejected_key and self._rejection is not None:
-            raise CameraInfoError(self._rejection)  # a new exception: re-raising one object would grow its traceback
+        if self._rejected is not None and key == self._rejected[0]:
+            raise CameraInfoError(self._rejected[1])  # a new exception: re-raising one object would grow its traceback
         try:
             model = CameraModel.from_camera_info(msg)
             coverage = 1.0 if self.already_rectified else model.rectified_coverage()
@@ -110,7 +109,7 @@ class CameraState:
                     f"outside the raw image): its distortion or P does not fit its K (D={model.D.tolist()})"
                 )
         except CameraInfoError as exc:
-            self._rejected_key, self._rejection = key, str(exc)
+            self._rejected = (key, str(exc))
             raise
         with self._lock:
             self._info_model, self._info_key = model, key
