@@ -84,6 +84,11 @@ class Correspondences:
         """(9, N) columns ``vec(x2 x1^T)`` (row-major), so that ``x2^T M x1 = vec(M) @ outer_t`` for any 3x3 ``M``."""
         return (self.x2_t[:, None, :] * self.x1_t[None, :, :]).reshape(9, -1)
 
+    @cached_property
+    def stacked_t(self) -> FloatArray:
+        """(6, N) ``x1_t`` over ``x2_t``: one matrix product gives rows of ``M x1`` and of ``M'^T x2`` at once."""
+        return np.vstack((self.x1_t, self.x2_t))
+
 
 def camera_matrix(k: Intrinsics) -> FloatArray:
     """3x3 camera matrix ``K`` (OpenCV/ROS convention, as ``Intrinsics``)."""
@@ -132,27 +137,28 @@ def correspondences_from_flow(
     return Correspondences(x1[keep], x2[keep], 0.5 * (k.fx + k.fy), cov, k.fx / k.fy)
 
 
-SampsonTerms = Tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
-"""``E x1``, ``E^T x2`` (both (3, N)), the epipolar numerator ``x2^T E x1``, the Sampson denominator (squared) and
-the noise weight of each distance (``_noise_weights``; ones without a flow covariance)."""
+SampsonTerms = Tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+"""``_epipolar_terms`` (the (4, N) rows ``(E x1)_0, (E x1)_1, (E^T x2)_0, (E^T x2)_1``, the epipolar numerator
+``x2^T E x1``, the Sampson denominator (squared)) and each distance's factor ``focal_px * weight / sqrt(s)``
+(``weight``: ``_noise_weights``, ones without a flow covariance), so that the minimised distance is ``num * factor``."""
 
 
 def sampson_distances(c: Correspondences, T_prev_curr: FloatArray) -> FloatArray:
     """Signed Sampson distance (pixels, unweighted) of every correspondence under the motion ``T_prev_curr``."""
-    _, _, num, s = _epipolar_terms(c, _essential(T_prev_curr))
+    _, num, s = _epipolar_terms(c, _essential(T_prev_curr))
     return np.asarray(num / np.sqrt(s) * c.focal_px, dtype=np.float64)
 
 
-def _distances(c: Correspondences, terms: SampsonTerms) -> FloatArray:
+def _distances(terms: SampsonTerms) -> FloatArray:
     """The Sampson distances (px) times their noise weights: what the refinement minimises."""
-    _, _, num, s, weight = terms
-    return np.asarray(num / np.sqrt(s) * (c.focal_px * weight), dtype=np.float64)
+    _, num, _, factor = terms
+    return np.asarray(num * factor, dtype=np.float64)
 
 
 def _noise_weights(c: Correspondences, ex1: FloatArray) -> FloatArray:
     """``sqrt(median(var) / var)`` of each correspondence, ``var`` the flow's variance (px^2) along the normal of its
-    epipolar line in the image (``(l_0 / fx, l_1 / fy)`` for the normalised line ``l = E x1``) plus
-    ``FLOW_NOISE_FLOOR_PX^2``."""
+    epipolar line in the image (``(l_0 / fx, l_1 / fy)`` for the normalised line ``l = E x1``, of which ``ex1``
+    holds at least the first two rows) plus ``FLOW_NOISE_FLOOR_PX^2``."""
     if c.flow_cov is None or ex1.shape[1] == 0:
         return np.ones(ex1.shape[1])
     cxx, cxy, cyy = c.flow_cov
@@ -177,20 +183,30 @@ def _median(values: FloatArray) -> float:
     return float(0.5 * (low + high))
 
 
-def _epipolar_terms(c: Correspondences, e: FloatArray) -> "tuple[FloatArray, FloatArray, FloatArray, FloatArray]":
-    """``E x1``, ``E^T x2``, ``x2^T E x1`` and the Sampson denominator of the essential matrix ``e`` (clamped to
-    >= 1e-18): ``SampsonTerms`` without the weights."""
-    ex1 = e @ c.x1_t
-    etx2 = e.T @ c.x2_t
-    num = np.einsum("ij,ij->j", c.x2_t, ex1)
-    s = np.maximum(ex1[0] ** 2 + ex1[1] ** 2 + etx2[0] ** 2 + etx2[1] ** 2, 1e-18)
-    return ex1, etx2, num, s
+def _line_rows(m: FloatArray) -> FloatArray:
+    """(..., 4, 6) of (..., 3, 3) matrices ``M``: times ``stacked_t``, rows ``(M x1)_0, (M x1)_1, (M^T x2)_0, (M^T x2)_1``."""
+    rows = np.zeros(m.shape[:-2] + (4, 6))
+    rows[..., :2, :3] = m[..., :2, :]
+    rows[..., 2:, 3:] = np.swapaxes(m[..., :, :2], -1, -2)
+    return rows
+
+
+def _epipolar_terms(c: Correspondences, e: FloatArray) -> "tuple[FloatArray, FloatArray, FloatArray]":
+    """The (4, N) rows ``(E x1)_0, (E x1)_1, (E^T x2)_0, (E^T x2)_1``, ``x2^T E x1`` and the Sampson denominator
+    (their sum of squares, clamped to >= 1e-18) of the essential matrix ``e``."""
+    rows = _line_rows(e) @ c.stacked_t
+    num = e.reshape(9) @ c.outer_t
+    s = np.maximum(np.einsum("ij,ij->j", rows, rows), 1e-18)
+    return rows, num, s
 
 
 def _sampson_terms(c: Correspondences, e: FloatArray) -> SampsonTerms:
     """The ``SampsonTerms`` of the essential matrix ``e``."""
-    ex1, etx2, num, s = _epipolar_terms(c, e)
-    return ex1, etx2, num, s, _noise_weights(c, ex1)
+    rows, num, s = _epipolar_terms(c, e)
+    factor = _noise_weights(c, rows)
+    factor *= c.focal_px
+    factor /= np.sqrt(s)
+    return rows, num, s, factor
 
 
 def _tangent_basis(t: FloatArray) -> FloatArray:
@@ -209,8 +225,15 @@ def _compose(rotation: FloatArray, t: FloatArray, delta: FloatArray, basis: Floa
     return make_transform(r_new, t_new / math.sqrt(float(t_new @ t_new)))
 
 
-def _robust_cost(residual: FloatArray) -> float:
-    return float(np.sum(np.log1p((residual / CAUCHY_SCALE_PX) ** 2)))
+def _cauchy_u(residual: FloatArray) -> FloatArray:
+    """``(residual / CAUCHY_SCALE_PX)^2``: the robust cost is ``sum(log1p(u))``, the IRLS weights ``1 / (1 + u)``."""
+    u = residual / CAUCHY_SCALE_PX
+    u *= u
+    return u
+
+
+def _robust_cost(u: FloatArray) -> float:
+    return float(np.sum(np.log1p(u)))
 
 
 def _essential(T_prev_curr: FloatArray) -> FloatArray:
@@ -243,17 +266,20 @@ def _jacobian(c: Correspondences, T: FloatArray, basis: FloatArray, terms: Samps
     ``SampsonTerms`` at ``T`` (computed once per candidate, for its cost), times the noise weights (held fixed, as
     iteratively re-weighted least squares does).
 
-    With ``D = dE/dp``: ``d num = x2^T D x1`` and ``d s = 2 sum_{j<2} ((E x1)_j (D x1)_j + (E^T x2)_j (D^T x2)_j)``.
+    With ``D = dE/dp`` and ``g`` the four line rows of ``E`` (``_line_rows``): ``d num = x2^T D x1`` and
+    ``d s = 2 g . dg``, ``dg`` the same rows of ``D``; so ``d (num * f w / sqrt(s)) = (d num - num / s * g . dg) * factor``.
     """
-    ex1, etx2, num, s, weight = terms
+    rows, num, s, factor = terms
     d_e = _essential_jacobian(T[:3, :3], T[:3, 3], basis)  # (p, j, k)
     dnum = d_e.reshape(5, 9) @ c.outer_t  # (5, N)
-    dx1 = d_e[:, :2, :].transpose(1, 0, 2).reshape(10, 3) @ c.x1_t  # row 5 j + p: (D_p x1)_j, j < 2
-    dtx2 = d_e[:, :, :2].transpose(2, 0, 1).reshape(10, 3) @ c.x2_t  # row 5 k + p: (D_p^T x2)_k, k < 2
-    ds = 2.0 * (ex1[0] * dx1[:5] + ex1[1] * dx1[5:] + etx2[0] * dtx2[:5] + etx2[1] * dtx2[5:])
-    d = np.sqrt(s)
-    jac = dnum / d - (num / (2.0 * s * d)) * ds
-    return jac * (c.focal_px * weight)
+    d_rows = (_line_rows(d_e).transpose(1, 0, 2).reshape(20, 6) @ c.stacked_t).reshape(4, 5, -1)  # (row, p, N)
+    half_ds = rows[0] * d_rows[0]
+    for i in range(1, 4):
+        half_ds += rows[i] * d_rows[i]
+    half_ds *= num / s
+    dnum -= half_ds
+    dnum *= factor
+    return dnum
 
 
 def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "tuple[FloatArray, FloatArray, float]":
@@ -261,20 +287,21 @@ def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "
     their robust cost)."""
     current = T_start
     terms = _sampson_terms(c, _essential(current))
-    residual = _distances(c, terms)
-    cost = _robust_cost(residual)
+    residual = _distances(terms)
+    u = _cauchy_u(residual)
+    cost = _robust_cost(u)
     for _ in range(iterations):
         rotation, t = current[:3, :3], current[:3, 3]
         basis = _tangent_basis(t)
         jac = _jacobian(c, current, basis, terms)
-        weights = 1.0 / (1.0 + (residual / CAUCHY_SCALE_PX) ** 2)
-        jw = jac * weights
-        hessian = jw @ jac.T + _HESSIAN_DAMPING
-        delta = -np.linalg.solve(hessian, jw @ residual)
+        u += 1.0
+        jw = jac / u  # the IRLS weights 1 / (1 + u)
+        delta = -np.linalg.solve(jw @ jac.T + _HESSIAN_DAMPING, jw @ residual)
         candidate = _compose(rotation, t, delta, basis)
         cand_terms = _sampson_terms(c, _essential(candidate))
-        cand_res = _distances(c, cand_terms)
-        cand_cost = _robust_cost(cand_res)
+        cand_res = _distances(cand_terms)
+        u = _cauchy_u(cand_res)
+        cand_cost = _robust_cost(u)
         if not np.all(np.isfinite(cand_res)) or cand_cost >= cost:
             break
         converged = cost - cand_cost < CONVERGED_COST_FRACTION * cost
@@ -282,6 +309,7 @@ def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "
         if converged:
             break
     return current, residual, cost
+
 
 
 def refine_motion(
