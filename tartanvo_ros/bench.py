@@ -27,8 +27,9 @@ its peak RSS is its own. Cases:
   computed by ``recommended_matching_workers`` threads at once, overlapping the motion stage, as the offline replay
   runs), ms per frame = wall time / frames (throughput) over at least ``PIPELINED_MIN_FRAMES`` frames. These run the
   pose network as the node does (``inference_backend="auto"``: ONNX Runtime when installed; the row's ``inference_backend``);
-  a ``-torch`` suffix (``default-pipeline-torch``, ``default-pipeline-pipelined-torch``) runs it on torch, a ``-lean``
-  suffix (``default-pipeline-lean``, ``default-pipeline-pipelined-lean``) with the ``balanced-lean`` DIS preset.
+  a ``-torch`` suffix (``default-pipeline-torch``, ``default-pipeline-pipelined-torch``) runs it on torch, a ``-balanced``
+  suffix (``default-pipeline-balanced``, ``default-pipeline-pipelined-balanced``) with the ``balanced`` DIS preset
+  instead of the bundled model's ``balanced-lean`` (more accurate, ~1.7x the DIS time).
 
 Peak RSS is read right after the timed pairs (the FLOP-counting passes and bf16's fp32 comparison run after it).
 
@@ -329,10 +330,10 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
     }
 
 
-LEAN_PRESET = "balanced-lean"
-"""The DIS preset of the ``-lean`` default-pipeline cases (the fastest one measured to keep the accuracy floors)."""
-PIPELINE_CASE_OPTIONS = ("network", "pipelined", "torch", "lean")
-"""Suffixes a ``default-pipeline`` case name may combine, in any order (``default-pipeline-pipelined-lean``)."""
+BALANCED_PRESET = "balanced"
+"""The DIS preset of the ``-balanced`` default-pipeline cases (the bundled model's until session 11; more accurate)."""
+PIPELINE_CASE_OPTIONS = ("network", "pipelined", "torch", "balanced")
+"""Suffixes a ``default-pipeline`` case name may combine, in any order (``default-pipeline-pipelined-balanced``)."""
 
 
 def default_pipeline_options(name: str) -> "frozenset[str]":
@@ -363,7 +364,7 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
         elif name.startswith("default-pipeline"):
             options = default_pipeline_options(name)
             path = default_checkpoint_path()
-            preset = LEAN_PRESET if "lean" in options else None  # None: the checkpoint's
+            preset = BALANCED_PRESET if "balanced" in options else None  # None: the checkpoint's
             if path.exists():
                 model = load_checkpoint(path, device=device_name, dis_preset=preset)
                 result["model"] = str(path)

@@ -220,7 +220,7 @@ def atomic_torch_save(obj: object, path: Path) -> None:
         raise
 
 
-BUNDLED_DIS_PRESET = "balanced"
+BUNDLED_DIS_PRESET = "balanced-lean"
 """The DIS preset in the bundled model's metadata (what a random-weight stand-in for it uses when the file is missing)."""
 
 

@@ -63,23 +63,24 @@ def test_table_marks_throughput_rows_and_gpu_rows() -> None:
 
 @pytest.mark.parametrize("name, options", [
     ("default-pipeline", set()),
-    ("default-pipeline-pipelined-lean", {"pipelined", "lean"}),
-    ("default-pipeline-lean-torch", {"lean", "torch"}),
-    ("default-pipeline-pipelined-lean-torch", {"pipelined", "lean", "torch"}),
+    ("default-pipeline-pipelined-balanced", {"pipelined", "balanced"}),
+    ("default-pipeline-balanced-torch", {"balanced", "torch"}),
+    ("default-pipeline-pipelined-balanced-torch", {"pipelined", "balanced", "torch"}),
     ("default-pipeline-network", {"network"}),
 ])
 def test_default_pipeline_case_suffixes_combine_in_any_order(name: str, options: set) -> None:
     assert bench.default_pipeline_options(name) == options
 
 
-@pytest.mark.parametrize("name", ["default-pipeline-fast", "default-pipeline-lean-lean", "default-pipelinelean", "default-pipeline-"])
+@pytest.mark.parametrize("name", ["default-pipeline-fast", "default-pipeline-lean", "default-pipeline-balanced-balanced", "default-pipelinebalanced",
+                                  "default-pipeline-"])
 def test_an_unknown_default_pipeline_suffix_is_refused(name: str) -> None:
     with pytest.raises(ValueError, match="unknown case"):
         bench.default_pipeline_options(name)
 
 
-@pytest.mark.parametrize("case, preset, backend", [("default-pipeline-lean-torch", "balanced-lean", "torch"),
-                                                   ("default-pipeline", "balanced", None)])
+@pytest.mark.parametrize("case, preset, backend", [("default-pipeline-balanced-torch", "balanced", "torch"),
+                                                   ("default-pipeline", "balanced-lean", None)])
 def test_default_pipeline_cases_run_the_bundled_model_with_the_preset_their_suffix_names(
     monkeypatch: pytest.MonkeyPatch, case: str, preset: str, backend: "str | None"
 ) -> None:

@@ -26,7 +26,8 @@ DIS_PRESETS: Dict[str, Tuple[int, Dict[str, int]]] = {
     # balanced with patches every 6 px instead of 4: ~25 % less DIS time for a measured accuracy cost (README).
     "balanced-sparse": (cv2.DISOPTICAL_FLOW_PRESET_FAST, {"FinestScale": 1, "PatchStride": 6}),
     # balanced-sparse with 3 variational-refinement iterations instead of 5: ~40 % less DIS time than balanced
-    # for a measured accuracy cost (README); the fastest setting measured to keep the held-out floors.
+    # for a measured accuracy cost (README); the fastest setting measured to keep the held-out floors, and the
+    # bundled model's preset since session 11 ('balanced' is the more accurate one).
     "balanced-lean": (cv2.DISOPTICAL_FLOW_PRESET_FAST,
                       {"FinestScale": 1, "PatchStride": 6, "VariationalRefinementIterations": 3}),
 }

@@ -147,7 +147,7 @@ def replay_parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", type=Path, help="model file, official or ours (default: the bundled model)")
     p.add_argument("--matcher", choices=("network", "dis"), help="matching stage (default: the checkpoint's)")
     p.add_argument("--dis-preset", choices=sorted(DIS_PRESETS),
-                   help="DIS preset with the DIS matcher (default: the checkpoint's; see README 'Speed' for balanced-sparse and balanced-lean)")
+                   help="DIS preset with the DIS matcher (default: the checkpoint's, balanced-lean for the bundled model; README 'Speed' compares them)")
     p.add_argument("--motion", choices=MOTION_SOURCES, default=PipelineConfig.motion,
                    help="pose source (default: the node's default, 'refined'): the network alone, network + epipolar "
                         "refinement, or the essential-matrix baseline")
