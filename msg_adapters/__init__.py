@@ -9,7 +9,15 @@ from msg_adapters.compressed import (
     numpy_to_compressed_image,
     parse_compressed_format,
 )
-from msg_adapters.camera import DISTORTION_COEFFICIENTS, CameraModel, PinholeIntrinsics, is_rectified_topic
+from msg_adapters.camera import (
+    DISTORTION_COEFFICIENTS,
+    MIN_RECTIFIED_COVERAGE,
+    CameraModel,
+    PinholeIntrinsics,
+    camera_info_key,
+    check_rectified_coverage,
+    is_rectified_topic,
+)
 from msg_adapters.image import (
     ENCODINGS,
     EncodingInfo,
@@ -28,11 +36,14 @@ __all__ = [
     "DISTORTION_COEFFICIENTS",
     "ENCODINGS",
     "MAX_STAMP_NS",
+    "MIN_RECTIFIED_COVERAGE",
     "CameraModel",
     "CompressedFormat",
     "EncodingInfo",
     "PinholeIntrinsics",
     "base_image_topic",
+    "camera_info_key",
+    "check_rectified_coverage",
     "compressed_image_to_mono8_or_bgr8",
     "compressed_image_to_numpy",
     "encoding_info",

@@ -11,7 +11,7 @@ import math
 import numbers
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import Any, Tuple
 
 import cv2
 import numpy as np
@@ -278,6 +278,34 @@ class CameraModel:
         else:
             out = cv2.undistortPoints(src, self.K, self.D, R=self.R, P=new_p, criteria=_UNDISTORT_CRITERIA)
         return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+
+MIN_RECTIFIED_COVERAGE = 0.1
+"""A calibration whose rectification maps less than this fraction of each frame inside the raw image is unusable: its D
+or P does not belong to its K. (Calibrations measured in a review kept >= 0.58 with alpha = 1, fisheyes >= 0.97, the
+right camera of a stereo pair verged by 17 deg 0.23.)"""
+
+
+def check_rectified_coverage(model: CameraModel, minimum: float = MIN_RECTIFIED_COVERAGE) -> None:
+    """Raise ``CameraInfoError`` if rectifying raw images with ``model`` keeps less than ``minimum`` of each image
+    (:meth:`CameraModel.rectified_coverage`; builds the rectification maps once)."""
+    coverage = model.rectified_coverage()
+    if coverage < minimum:
+        raise CameraInfoError(
+            f"rectifying with this CameraInfo keeps only {100 * coverage:.1f} % of each image (the rest maps "
+            f"outside the raw image): its distortion or P does not fit its K (D={model.D.tolist()})"
+        )
+
+
+def camera_info_key(msg: Any) -> Tuple[Any, ...]:
+    """Hashable content of a CameraInfo (size, model, K, D, R, P, binning, ROI; ROS 2 or ROS 1 field names); NaNs
+    compare equal (bytes). Equal keys give equal :class:`CameraModel` s, so a stream that repeats its CameraInfo is
+    parsed (and its maps built) once. Raises ``MessageFieldError`` for a message without those fields."""
+    roi = get_field(msg, "roi")
+    arrays = tuple(get_float_array_field(msg, (n.lower(), n), None).tobytes() for n in "KDRP")
+    scalars = [get_field(msg, n) for n in ("width", "height", "distortion_model", "binning_x", "binning_y")]
+    scalars += [get_field(roi, n) for n in ("x_offset", "y_offset", "width", "height", "do_rectify")]
+    return (*arrays, *(int(v) if isinstance(v, numbers.Integral) else repr(v) for v in scalars))
 
 
 def _distortion(msg: object) -> tuple[str, FloatArray]:

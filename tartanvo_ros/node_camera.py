@@ -14,7 +14,7 @@ from typing import Any, Optional, Tuple
 import numpy as np
 import numpy.typing as npt
 
-from msg_adapters import CameraModel, is_rectified_topic
+from msg_adapters import CameraModel, camera_info_key, check_rectified_coverage, is_rectified_topic
 from msg_adapters.errors import CameraInfoError
 
 from .errors import TartanVOError
@@ -23,29 +23,12 @@ from .preprocess import Intrinsics
 UInt8Image = npt.NDArray[np.uint8]
 
 
-MIN_RECTIFIED_COVERAGE = 0.1
-"""A CameraInfo whose rectification maps less than this fraction of each frame inside the raw image is refused: D or
-P does not belong to K. (Calibrations measured in a review kept >= 0.58 with alpha = 1, fisheyes >= 0.97, the right
-camera of a stereo pair verged by 17 deg 0.23.)"""
-
-
 class FrameRejected(TartanVOError):
     """A frame cannot be used; ``reason`` is a drop-counter name, the message says why."""
 
     def __init__(self, reason: str, message: str) -> None:
         super().__init__(message)
         self.reason = reason
-
-
-def camera_info_key(msg: Any) -> Tuple[Any, ...]:
-    """Hashable content of a CameraInfo (size, model, K, D, R, P, binning, ROI); NaNs compare equal (bytes)."""
-    roi = msg.roi
-    arrays = tuple(np.asarray(getattr(msg, n), dtype=np.float64).tobytes() for n in ("k", "d", "r", "p"))
-    return (
-        int(msg.width), int(msg.height), str(msg.distortion_model), *arrays,
-        int(msg.binning_x), int(msg.binning_y),
-        int(roi.x_offset), int(roi.y_offset), int(roi.width), int(roi.height), bool(roi.do_rectify),
-    )
 
 
 def parameter_camera_model(intrinsics_px: Tuple[float, float, float, float], d: Tuple[float, ...], width: int, height: int) -> CameraModel:
@@ -90,7 +73,7 @@ class CameraState:
 
     def update_camera_info(self, msg: Any) -> bool:
         """Take a CameraInfo; True if the model was rebuilt (content changed). Raises ``CameraInfoError``, also when
-        rectifying with it would keep less than ``MIN_RECTIFIED_COVERAGE`` of each frame (its D or P does not fit
+        rectifying with it would keep less than ``msg_adapters.MIN_RECTIFIED_COVERAGE`` of each frame (its D or P does not fit
         its K).
 
         A rejected CameraInfo leaves the last valid model in use (the same content again is refused without rework).
@@ -102,12 +85,8 @@ class CameraState:
             raise CameraInfoError(self._rejected[1])  # a new exception: re-raising one object would grow its traceback
         try:
             model = CameraModel.from_camera_info(msg)
-            coverage = 1.0 if self.already_rectified else model.rectified_coverage()
-            if coverage < MIN_RECTIFIED_COVERAGE:
-                raise CameraInfoError(
-                    f"rectifying with this CameraInfo keeps only {100 * coverage:.1f} % of each image (the rest maps "
-                    f"outside the raw image): its distortion or P does not fit its K (D={model.D.tolist()})"
-                )
+            if not self.already_rectified:
+                check_rectified_coverage(model)
         except CameraInfoError as exc:
             self._rejected = (key, str(exc))
             raise

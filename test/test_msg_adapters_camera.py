@@ -387,3 +387,33 @@ def test_rectified_coverage_is_the_fraction_of_the_rectified_image_that_maps_int
     assert shifted.rectified_coverage() == pytest.approx(0.5, abs=0.01)
     absurd = dataclasses.replace(model, D=np.array([1e30, 0.0, 0.0, 0.0, 0.0]), distortion_model="plumb_bob")
     assert absurd.rectified_coverage() < 0.01
+
+
+def test_check_rectified_coverage_refuses_a_calibration_that_maps_the_image_outside_itself(flavor: str) -> None:
+    msg_adapters.check_rectified_coverage(CameraModel.from_camera_info(camera_info(flavor)))  # EuRoC cam0: passes
+    absurd = CameraModel.from_camera_info(camera_info(flavor, d=[1e30, 0.0, 0.0, 0.0, 0.0]))
+    with pytest.raises(CameraInfoError, match=r"keeps only 0\.\d % of each image .*\(D=\[1e\+30"):
+        msg_adapters.check_rectified_coverage(absurd)
+    shifted = CameraModel.from_camera_info(camera_info(flavor, d=[0.0] * 5, p=p_from_k([458.654, 0.0, 367.215 + 376.0, 0.0,
+                                                                                        457.296, 248.375, 0.0, 0.0, 1.0])))
+    msg_adapters.check_rectified_coverage(shifted)  # half the image: usable
+    with pytest.raises(CameraInfoError, match="keeps only 5"):
+        msg_adapters.check_rectified_coverage(shifted, minimum=0.6)
+
+
+def test_camera_info_key_is_the_content_of_either_message_flavour_and_ros1_field_names(flavor: str) -> None:
+    key = msg_adapters.camera_info_key(camera_info(flavor))
+    assert key == msg_adapters.camera_info_key(camera_info(flavor))
+    assert key == msg_adapters.camera_info_key(camera_info("rosbags" if flavor == "rclpy" else "rclpy"))
+    assert hash(key) == hash(msg_adapters.camera_info_key(camera_info(flavor)))
+    for change in ({"d": [0.0] * 5}, {"p": p_from_k([458.0, 0.0, 367.215, 0.0, 457.296, 248.375, 0.0, 0.0, 1.0])},
+                   {"roi": (0, 0, 376, 240)}, {"binning_x": 2}, {"distortion_model": "rational_polynomial"}):
+        assert msg_adapters.camera_info_key(camera_info(flavor, **change)) != key, change
+    nan = msg_adapters.camera_info_key(camera_info(flavor, d=[float("nan")] * 5))
+    assert nan == msg_adapters.camera_info_key(camera_info(flavor, d=[float("nan")] * 5))  # NaNs compare as bytes
+    roi = SimpleNamespace(x_offset=0, y_offset=0, width=0, height=0, do_rectify=False)
+    ros1 = SimpleNamespace(width=752, height=480, distortion_model="plumb_bob", D=D_PLUMB, K=K_PLUMB, R=IDENTITY,
+                           P=p_from_k(K_PLUMB), binning_x=0, binning_y=0, roi=roi)
+    assert msg_adapters.camera_info_key(ros1) == key
+    with pytest.raises(MsgAdapterError, match="no field 'roi'"):
+        msg_adapters.camera_info_key(SimpleNamespace(width=752))

@@ -265,7 +265,7 @@ def test_camera_model_is_rebuilt_only_when_camera_info_changes():
 def test_a_camera_info_whose_rectification_blacks_out_the_image_is_refused_once_and_the_last_model_kept(monkeypatch):
     from msg_adapters import CameraModel
     from msg_adapters.errors import CameraInfoError
-    from tartanvo_ros.node_camera import MIN_RECTIFIED_COVERAGE
+    from msg_adapters import MIN_RECTIFIED_COVERAGE
 
     cam = CameraState("auto", "/cam0/image_raw", None)
     assert cam.update_camera_info(camera_info_msg(1, fx=300.0)) is True

@@ -171,6 +171,52 @@ def test_partly_corrupt_bag_is_evaluated_and_skips_are_reported(recordings, tmp_
     assert "messages skipped | 2 (" in (tmp_path / "o" / "summary.md").read_text()
 
 
+def _copy_with_camera_info_d(source: Path, target: Path, first_bad: int) -> int:
+    """Copy a ROS 2 bag; from its ``first_bad``-th CameraInfo on (1-based) D is absurd (k1 = 1e30: rectification maps
+    every pixel outside the image). Returns the number of CameraInfo messages."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with AnyReader([source], default_typestore=store) as reader, Writer(target, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections}
+        infos = 0
+        for connection, stamp, raw in reader.messages():
+            if connection.topic == "/cam0/camera_info":
+                infos += 1
+                if infos >= first_bad:
+                    msg = reader.deserialize(raw, connection.msgtype)
+                    msg.d = np.array([1e30, 0.0, 0.0, 0.0, 0.0])
+                    raw = store.serialize_cdr(msg, connection.msgtype)
+            writer.write(out[connection.id], stamp, raw)
+    return infos
+
+
+def test_camera_infos_whose_rectification_keeps_nothing_are_skipped_and_the_last_usable_one_stays(recordings, tmp_path, monkeypatch):
+    from tartanvo_ros.replay import recording as recording_module
+
+    usable = recording_module._usable_camera
+    bag = tmp_path / "bad_info"
+    infos = _copy_with_camera_info_d(recordings["mcap"], bag, first_bad=3)
+    spec = small_euroc_spec()
+    metrics = replay(bag, tmp_path / "o", offline_runner(camera_oracle(spec)), gt=GroundTruthOptions(offset=EUROC_T_BS_CAM0))
+    assert metrics["frames_total"] == metrics["frames_tracked"] == spec.n_frames  # every frame, rectified with info 1
+    assert metrics["ate_sim3_rmse_m"] < 1e-6
+    assert metrics["messages_skipped"] == infos - 2  # each refused CameraInfo is counted (and parsed only once)
+    assert metrics["run"]["messages skipped"] == f"{infos - 2} ({infos - 2} unusable camera_info)"
+    parsed = []
+    monkeypatch.setattr(recording_module, "_usable_camera", lambda msg, rectified: parsed.append(msg) or usable(msg, rectified))
+    with BagRecording(bag) as recording:
+        cameras = [frame.camera for frame in recording.frames("/cam0/image_raw", "/cam0/camera_info", rectified=False)]
+    assert len(cameras) == spec.n_frames and all(c is cameras[0] for c in cameras)  # info 1's model, kept throughout
+    assert len(parsed) == 2  # info 1 (its repeat is recognised) and info 3 (its repeats are refused unparsed)
+
+
+def test_a_bag_whose_every_camera_info_keeps_nothing_is_refused_with_the_reason(recordings, tmp_path, capsys):
+    bag = tmp_path / "bad_info"
+    _copy_with_camera_info_d(recordings["mcap"], bag, first_bad=1)
+    _fails([str(bag), "--out", str(tmp_path / "o"), "--motion", "network"], TopicError.EXIT_CODE, capsys,
+           "no usable CameraInfo on /cam0/camera_info", "keeps only 0.0 % of each image")
+    assert not (tmp_path / "o").exists()
+
+
 def test_crash_while_writing_leaves_no_half_results(recordings, tmp_path, monkeypatch):
     spec = small_euroc_spec()
     out = tmp_path / "out"
@@ -420,6 +466,8 @@ SENSOR_YAML_EDITS = [  # (case, pattern, replacement, fragment of the error) on 
     ("none_with_coefficients", r"distortion_model: radial-tangential", "distortion_model: none",
      "distortion_model 'none' with non-zero distortion_coefficients"),
     ("reflection", None, None, "T_BS rotation has determinant -1"),
+    ("absurd_k1", r"distortion_coefficients: \[[^,]*,", "distortion_coefficients: [1.0e+30,",
+     "unusable camera calibration (rectifying with this CameraInfo keeps only 0.0 % of each image"),
 ]
 
 
