@@ -7,7 +7,7 @@
     checkpoint: ""
     # Matching stage: '' = the checkpoint's own, 'network' (PWC-Net) or 'dis' (OpenCV DIS)
     matcher: ""
-    # DIS preset with the DIS matcher: '' = the checkpoint's, or one of ultrafast, fast, medium, balanced, balanced-sparse, balanced-lean (the bundled model's is 'balanced-lean'; 'balanced': ~1.7x its DIS time, mean per-pair errors 5-11 % smaller on two of four held-out flights, README)
+    # DIS preset with the DIS matcher: '' = the checkpoint's, or one of ultrafast, fast, medium, balanced, balanced-sparse, balanced-lean (the bundled model's is 'balanced-lean'; 'balanced' is more accurate for ~1.7x its DIS time, README)
     dis_preset: ""
     # Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar Gauss-Newton on the same flow) or 'essential' (classical RANSAC essential matrix on the same flow)
     motion: "refined"

@@ -50,7 +50,7 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("matcher", "", "Matching stage: '' = the checkpoint's own, 'network' (PWC-Net) or 'dis' (OpenCV DIS)",
               choices=("", "network", "dis")),
     ParamSpec("dis_preset", "", "DIS preset with the DIS matcher: '' = the checkpoint's, or one of " + ", ".join(DIS_PRESETS)
-              + " (the bundled model's is 'balanced-lean'; 'balanced': ~1.7x its DIS time, mean per-pair errors 5-11 % smaller on two of four held-out flights, README)",
+              + " (the bundled model's is 'balanced-lean'; 'balanced' is more accurate for ~1.7x its DIS time, README)",
               choices=("",) + tuple(DIS_PRESETS)),
     ParamSpec("motion", "refined", "Motion estimate: 'network' (the pose network), 'refined' (network + robust epipolar "
               "Gauss-Newton on the same flow) or 'essential' (classical RANSAC essential matrix on the same flow)",

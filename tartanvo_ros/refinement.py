@@ -86,7 +86,8 @@ class Correspondences:
 
     @cached_property
     def stacked_t(self) -> FloatArray:
-        """(6, N) ``x1_t`` over ``x2_t``: one matrix product gives rows of ``M x1`` and of ``M'^T x2`` at once."""
+        """(6, N) ``x1_t`` over ``x2_t``: one matrix product (with ``_line_rows``) gives rows of ``M x1`` and of
+        ``M^T x2`` at once."""
         return np.vstack((self.x1_t, self.x2_t))
 
 
@@ -184,7 +185,8 @@ def _median(values: FloatArray) -> float:
 
 
 def _line_rows(m: FloatArray) -> FloatArray:
-    """(..., 4, 6) of (..., 3, 3) matrices ``M``: times ``stacked_t``, rows ``(M x1)_0, (M x1)_1, (M^T x2)_0, (M^T x2)_1``."""
+    """(..., 4, 6) of (..., 3, 3) matrices ``M``; times ``stacked_t`` they give the rows ``(M x1)_0, (M x1)_1,
+    (M^T x2)_0, (M^T x2)_1``."""
     rows = np.zeros(m.shape[:-2] + (4, 6))
     rows[..., :2, :3] = m[..., :2, :]
     rows[..., 2:, 3:] = np.swapaxes(m[..., :, :2], -1, -2)
@@ -267,7 +269,8 @@ def _jacobian(c: Correspondences, T: FloatArray, basis: FloatArray, terms: Samps
     iteratively re-weighted least squares does).
 
     With ``D = dE/dp`` and ``g`` the four line rows of ``E`` (``_line_rows``): ``d num = x2^T D x1`` and
-    ``d s = 2 g . dg``, ``dg`` the same rows of ``D``; so ``d (num * f w / sqrt(s)) = (d num - num / s * g . dg) * factor``.
+    ``d s = 2 g . dg``, ``dg`` the same rows of ``D``; so
+    ``d (num * f w / sqrt(s)) = (d num - num / s * g . dg) * factor``.
     """
     rows, num, s, factor = terms
     d_e = _essential_jacobian(T[:3, :3], T[:3, 3], basis)  # (p, j, k)
@@ -309,7 +312,6 @@ def _gauss_newton(c: Correspondences, T_start: FloatArray, iterations: int) -> "
         if converged:
             break
     return current, residual, cost
-
 
 
 def refine_motion(

@@ -146,6 +146,29 @@ def test_sampson_jacobian_matches_finite_differences_of_the_motion_update():
         np.testing.assert_allclose(jac[j], (plus - residual) / h, rtol=1e-3, atol=1e-3)
 
 
+def test_noise_weighted_jacobian_matches_finite_differences_with_the_weights_held_fixed():
+    """With a flow covariance the minimised distances are the Sampson distances times noise weights fixed at T (IRLS)."""
+    from tartanvo_ros.refinement import (_compose, _distances, _essential, _jacobian, _noise_weights, _sampson_terms,
+                                         _tangent_basis, flow_covariance)
+
+    rng = np.random.default_rng(6)
+    gray = cv2.GaussianBlur(rng.integers(0, 256, (448, 640)).astype(np.uint8), (0, 0), 3.0)
+    cov = flow_covariance(gray, (112, 160))
+    c = correspondences_from_flow(exact_quarter_flow(TRUTH) + rng.normal(0, 1.0, (2, 112, 160)), K, stride=8, flow_cov=cov)
+    T = motion([0.5, 1.0, -0.3], [0.2, 0.1, 1.0])
+    basis = _tangent_basis(T[:3, 3])
+    terms = _sampson_terms(c, _essential(T))
+    weight = _noise_weights(c, terms[0])
+    assert np.ptp(weight) > 0.5  # the weights matter here
+    residual = sampson_distances(c, T)
+    np.testing.assert_allclose(_distances(terms), residual * weight, rtol=1e-12, atol=1e-12)
+    jac = _jacobian(c, T, basis, terms)
+    h = 1e-7
+    for j in range(5):
+        plus = sampson_distances(c, _compose(T[:3, :3], T[:3, 3], h * np.eye(5)[j], basis))
+        np.testing.assert_allclose(jac[j], (plus - residual) * weight / h, rtol=1e-3, atol=1e-3)
+
+
 def test_degenerate_flow_gives_no_essential_matrix_and_refinement_keeps_its_start():
     c = correspondences_from_flow(np.zeros((2, 112, 160)), K, stride=2)
     assert essential_matrix_motion(c, K) is None

@@ -171,9 +171,9 @@ def test_partly_corrupt_bag_is_evaluated_and_skips_are_reported(recordings, tmp_
     assert "messages skipped | 2 (" in (tmp_path / "o" / "summary.md").read_text()
 
 
-def _copy_with_camera_info_d(source: Path, target: Path, first_bad: int) -> int:
-    """Copy a ROS 2 bag; from its ``first_bad``-th CameraInfo on (1-based) D is absurd (k1 = 1e30: rectification maps
-    every pixel outside the image). Returns the number of CameraInfo messages."""
+def _copy_with_camera_info_d(source: Path, target: Path, first_bad: int, last_bad: int = 10**9) -> int:
+    """Copy a ROS 2 bag; its ``first_bad``-th to ``last_bad``-th CameraInfo (1-based) get an absurd D (k1 = 1e30:
+    rectification maps every pixel outside the image). Returns the number of CameraInfo messages."""
     store = get_typestore(Stores.ROS2_JAZZY)
     with AnyReader([source], default_typestore=store) as reader, Writer(target, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections}
@@ -181,7 +181,7 @@ def _copy_with_camera_info_d(source: Path, target: Path, first_bad: int) -> int:
         for connection, stamp, raw in reader.messages():
             if connection.topic == "/cam0/camera_info":
                 infos += 1
-                if infos >= first_bad:
+                if first_bad <= infos <= last_bad:
                     msg = reader.deserialize(raw, connection.msgtype)
                     msg.d = np.array([1e30, 0.0, 0.0, 0.0, 0.0])
                     raw = store.serialize_cdr(msg, connection.msgtype)
@@ -209,12 +209,39 @@ def test_camera_infos_whose_rectification_keeps_nothing_are_skipped_and_the_last
     assert len(parsed) == 2  # info 1 (its repeat is recognised) and info 3 (its repeats are refused unparsed)
 
 
-def test_a_bag_whose_every_camera_info_keeps_nothing_is_refused_with_the_reason(recordings, tmp_path, capsys):
+def test_the_calibration_comes_back_after_refused_camera_infos_and_rectified_input_is_not_checked(recordings, tmp_path):
     bag = tmp_path / "bad_info"
-    _copy_with_camera_info_d(recordings["mcap"], bag, first_bad=1)
-    _fails([str(bag), "--out", str(tmp_path / "o"), "--motion", "network"], TopicError.EXIT_CODE, capsys,
-           "no usable CameraInfo on /cam0/camera_info", "keeps only 0.0 % of each image")
-    assert not (tmp_path / "o").exists()
+    infos = _copy_with_camera_info_d(recordings["mcap"], bag, first_bad=3, last_bad=5)
+    with BagRecording(bag) as recording:
+        raw = list(recording.frames("/cam0/image_raw", "/cam0/camera_info", rectified=False))
+        assert recording.skipped.total == 3  # infos 3-5; info 6 on is the first content again
+        assert all(frame.camera.D[0] < 1.0 for frame in raw)
+    with BagRecording(bag) as recording:  # already rectified images: D is never applied, so nothing is refused
+        rect = list(recording.frames("/cam0/image_raw", "/cam0/camera_info", rectified=True))
+        assert recording.skipped.total == 0
+        assert sum(frame.camera.D[0] == 1e30 for frame in rect) >= 2 and len(rect) == len(raw) == infos
+
+
+def test_a_camera_info_without_its_fields_is_skipped(recordings, monkeypatch):
+    """A CameraInfo lacking fields (a hand-made bag) is counted as unusable and skipped, not a crash."""
+    from types import SimpleNamespace
+
+    real_messages = BagRecording.messages
+
+    def messages(self, topics):
+        infos = 0
+        for topic, bag_ns, msg in real_messages(self, topics):
+            if topic == "/cam0/camera_info":
+                infos += 1
+                if infos > 1 and len(topics) > 1:  # in the frames' read, not the first-camera one
+                    msg = SimpleNamespace(width=752, height=480)
+            yield topic, bag_ns, msg
+
+    monkeypatch.setattr(BagRecording, "messages", messages)
+    with BagRecording(recordings["mcap"]) as recording:
+        frames = list(recording.frames("/cam0/image_raw", "/cam0/camera_info", rectified=False))
+        assert len(frames) == small_euroc_spec().n_frames
+        assert recording.skipped.total == len(frames) - 1 and "unusable camera_info" in recording.skipped.describe()
 
 
 def test_crash_while_writing_leaves_no_half_results(recordings, tmp_path, monkeypatch):
@@ -557,3 +584,15 @@ def test_a_device_this_machine_lacks_is_a_usage_error(recordings, random_checkpo
     assert code == 2
     assert capsys.readouterr().err.strip().startswith("tartanvo-replay: error: device 'cuda' requested but torch")
     assert not (tmp_path / "o").exists()
+
+
+def test_a_sensor_yaml_for_rectified_images_is_not_checked_for_rectification(recordings):
+    """--camera-yaml on an image_rect topic: D is never applied, so an absurd one does not refuse the calibration."""
+    from tartanvo_ros.replay.recording import euroc_camera_model, read_euroc_yaml
+
+    path = recordings["euroc_folder"] / "mav0" / "cam0" / "sensor.yaml"
+    sensor = read_euroc_yaml(path)
+    sensor["distortion_coefficients"] = [1e30, 0.0, 0.0, 0.0]
+    assert euroc_camera_model(sensor, path, rectified=True).D[0] == 1e30
+    with pytest.raises(NotEuRoCError, match="keeps only 0.0 % of each image"):
+        euroc_camera_model(sensor, path)

@@ -115,7 +115,7 @@ def _bag_frames(bag: BagRecording, choice: TopicChoice) -> tuple[Iterator[RawFra
     camera: Optional[CameraModel] = None
     info_name: Optional[str] = None
     if choice.camera_yaml is not None:
-        camera = euroc_camera_model(read_euroc_yaml(choice.camera_yaml), choice.camera_yaml)
+        camera = euroc_camera_model(read_euroc_yaml(choice.camera_yaml), choice.camera_yaml, rectified=is_rect)
         details["calibration"] = str(choice.camera_yaml)
     else:
         info_name = choice.camera_info or camera_info_topic_for(image.name)

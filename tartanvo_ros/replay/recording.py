@@ -284,17 +284,19 @@ class BagRecording:
         refused: Optional[tuple[Any, ...]] = None  # the last unusable CameraInfo's content (not parsed again)
         for topic, bag_ns, msg in self.messages(topics):
             if topic == info_topic:
-                info_key = camera_info_key(msg)
-                if info_key == key:  # the same calibration again (drivers repeat it with every image)
-                    continue
-                if info_key == refused:
-                    self.skipped.add("unusable camera_info")
-                    continue
                 try:
-                    camera, key = _usable_camera(msg, rectified), info_key
+                    info_key: Optional[tuple[Any, ...]] = camera_info_key(msg)
                 except MsgAdapterError:
-                    self.skipped.add("unusable camera_info")
-                    refused = info_key
+                    info_key = None  # malformed: refused by _usable_camera below
+                if info_key is not None and info_key == key:  # the same calibration again (drivers repeat it)
+                    continue
+                if info_key is None or info_key != refused:
+                    try:
+                        camera, key = _usable_camera(msg, rectified), info_key
+                        continue
+                    except MsgAdapterError:
+                        refused = info_key
+                self.skipped.add("unusable camera_info")
                 continue
             frame = _decode_frame(msg, bag_ns, camera, rectified, compressed)
             if frame is None:
@@ -396,8 +398,9 @@ def euroc_T_BS(sensor: dict[str, Any], path: Path) -> FloatArray:
     return data
 
 
-def euroc_camera_model(sensor: dict[str, Any], path: Path) -> CameraModel:
-    """The camera model of a EuRoC camera ``sensor.yaml`` (via a Jazzy ``CameraInfo``, as a bag would carry it).
+def euroc_camera_model(sensor: dict[str, Any], path: Path, rectified: bool = False) -> CameraModel:
+    """The camera model of a EuRoC camera ``sensor.yaml`` (via a Jazzy ``CameraInfo``, as a bag would carry it) for
+    raw images, or for already ``rectified`` ones (then its rectification coverage is not checked).
 
     ``camera_model`` must be ``pinhole``; ``distortion_model`` ``radial-tangential`` (k1 k2 p1 p2 [k3]) ->
     ``plumb_bob`` with k3 = 0 if absent; ``equidistant`` (k1..k4) stays; ``none`` (no coefficients, or all zero).
@@ -456,7 +459,7 @@ def euroc_camera_model(sensor: dict[str, Any], path: Path) -> CameraModel:
         roi=roi,
     )
     try:
-        return _usable_camera(info, rectified=False)
+        return _usable_camera(info, rectified)
     except MsgAdapterError as exc:
         raise NotEuRoCError(f"{path}: unusable camera calibration ({exc})") from None
 
