@@ -12,11 +12,13 @@ from msg_adapters.compressed import (
 from msg_adapters.camera import (
     DISTORTION_COEFFICIENTS,
     MIN_RECTIFIED_COVERAGE,
+    CameraInfoStream,
     CameraModel,
     PinholeIntrinsics,
     camera_info_key,
     check_rectified_coverage,
     is_rectified_topic,
+    usable_camera_model,
 )
 from msg_adapters.image import (
     ENCODINGS,
@@ -37,6 +39,7 @@ __all__ = [
     "ENCODINGS",
     "MAX_STAMP_NS",
     "MIN_RECTIFIED_COVERAGE",
+    "CameraInfoStream",
     "CameraModel",
     "CompressedFormat",
     "EncodingInfo",
@@ -63,4 +66,5 @@ __all__ = [
     "pose_stamped_msg",
     "time_to_ns",
     "transform_stamped_msg",
+    "usable_camera_model",
 ]

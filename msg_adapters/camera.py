@@ -11,7 +11,7 @@ import math
 import numbers
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Tuple
+from typing import Any, Optional, Tuple
 
 import cv2
 import numpy as np
@@ -306,6 +306,43 @@ def camera_info_key(msg: Any) -> Tuple[Any, ...]:
     scalars = [get_field(msg, n) for n in ("width", "height", "distortion_model", "binning_x", "binning_y")]
     scalars += [get_field(roi, n) for n in ("x_offset", "y_offset", "width", "height", "do_rectify")]
     return (*arrays, *(int(v) if isinstance(v, numbers.Integral) else repr(v) for v in scalars))
+
+
+def usable_camera_model(msg: Any, rectified: bool) -> CameraModel:
+    """The camera model of a CameraInfo for raw images (its rectification must keep ``MIN_RECTIFIED_COVERAGE`` of each
+    image: :func:`check_rectified_coverage`) or for already ``rectified`` ones (not checked). Raises ``MsgAdapterError``."""
+    model = CameraModel.from_camera_info(msg)
+    if not rectified:
+        check_rectified_coverage(model)
+    return model
+
+
+class CameraInfoStream:
+    """The camera model of a stream of CameraInfo messages (:func:`usable_camera_model`), rebuilt only when their
+    content changes (drivers repeat one with every image). A content refused with ``CameraInfoError`` is refused again
+    without rework; any refusal keeps the last model."""
+
+    def __init__(self, rectified: bool) -> None:
+        self.rectified = rectified
+        self.model: Optional[CameraModel] = None
+        self._key: Optional[Tuple[Any, ...]] = None
+        self._refused: Optional[Tuple[Tuple[Any, ...], str]] = None  # the last refused content's key and why
+
+    def update(self, msg: Any) -> bool:
+        """Take a CameraInfo; True if :attr:`model` was rebuilt (content changed). Raises ``MsgAdapterError``
+        (``MessageFieldError`` for a message without CameraInfo's fields, ``CameraInfoError`` for an unusable one)."""
+        key = camera_info_key(msg)
+        if key == self._key:
+            return False
+        if self._refused is not None and key == self._refused[0]:
+            raise CameraInfoError(self._refused[1])  # a new exception: re-raising one object would grow its traceback
+        try:
+            model = usable_camera_model(msg, self.rectified)
+        except CameraInfoError as exc:
+            self._refused = (key, str(exc))
+            raise
+        self.model, self._key = model, key
+        return True
 
 
 def _distortion(msg: object) -> tuple[str, FloatArray]:

@@ -14,8 +14,7 @@ from typing import Any, Optional, Tuple
 import numpy as np
 import numpy.typing as npt
 
-from msg_adapters import CameraModel, camera_info_key, check_rectified_coverage, is_rectified_topic
-from msg_adapters.errors import CameraInfoError
+from msg_adapters import CameraInfoStream, CameraModel, is_rectified_topic
 
 from .errors import TartanVOError
 from .preprocess import Intrinsics
@@ -57,8 +56,7 @@ class CameraState:
         self._param_px = intrinsics_px
         self._param_d = tuple(float(v) for v in distortion)
         self._lock = threading.Lock()
-        self._info_key: Optional[Tuple[Any, ...]] = None
-        self._rejected: Optional[Tuple[Tuple[Any, ...], str]] = None  # the last refused content's key and why
+        self._info = CameraInfoStream(self.already_rectified)
         self._info_model: Optional[CameraModel] = None
         self._param_model: Optional[CameraModel] = None
 
@@ -78,20 +76,10 @@ class CameraState:
 
         A rejected CameraInfo leaves the last valid model in use (the same content again is refused without rework).
         """
-        key = camera_info_key(msg)
-        if key == self._info_key:
+        if not self._info.update(msg):
             return False
-        if self._rejected is not None and key == self._rejected[0]:
-            raise CameraInfoError(self._rejected[1])  # a new exception: re-raising one object would grow its traceback
-        try:
-            model = CameraModel.from_camera_info(msg)
-            if not self.already_rectified:
-                check_rectified_coverage(model)
-        except CameraInfoError as exc:
-            self._rejected = (key, str(exc))
-            raise
-        with self._lock:
-            self._info_model, self._info_key = model, key
+        with self._lock:  # the frames' thread reads it (the stream itself is only used by this, the CameraInfo one)
+            self._info_model = self._info.model
         return True
 
     def _model_for(self, width: int, height: int) -> CameraModel:

@@ -417,3 +417,22 @@ def test_camera_info_key_is_the_content_of_either_message_flavour_and_ros1_field
     assert msg_adapters.camera_info_key(ros1) == key
     with pytest.raises(MsgAdapterError, match="no field 'roi'"):
         msg_adapters.camera_info_key(SimpleNamespace(width=752))
+
+
+def test_camera_info_stream_rebuilds_only_on_new_content_and_refuses_a_refused_one_again_unparsed(
+    flavor: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from msg_adapters import camera as camera_module
+
+    parsed: list[Any] = []
+    real = camera_module.usable_camera_model
+    monkeypatch.setattr(camera_module, "usable_camera_model", lambda msg, rectified: parsed.append(msg) or real(msg, rectified))
+    stream = msg_adapters.CameraInfoStream(rectified=False)
+    assert stream.update(camera_info(flavor)) and not stream.update(camera_info(flavor))
+    first = stream.model
+    absurd = camera_info(flavor, d=[1e30, 0.0, 0.0, 0.0, 0.0])
+    for _ in range(2):
+        with pytest.raises(CameraInfoError, match="keeps only 0.0 % of each image"):
+            stream.update(absurd)
+    assert stream.model is first and len(parsed) == 2  # the repeats were neither parsed nor rebuilt
+    assert msg_adapters.CameraInfoStream(rectified=True).update(absurd)  # rectified images: D is never applied

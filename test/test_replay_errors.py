@@ -141,22 +141,35 @@ def test_bf16_with_a_dis_checkpoint_is_refused_before_reading(recordings, random
     assert not (tmp_path / "o").exists()
 
 
-def _copy_with_corrupt_images(source: Path, target: Path) -> None:
-    """Copy a ROS 2 bag; image 4 gets bytes that do not deserialise, image 7 a data array of the wrong size."""
+def _copy_bag(source: Path, target: Path, topic: str, edit) -> int:
+    """Copy a ROS 2 bag to an mcap one; the ``n``-th (1-based) message of ``topic`` becomes ``edit(n, raw, msg_of,
+    raw_of)`` (``msg_of(raw)`` deserialises, ``raw_of(msg)`` serialises). Returns the number of ``topic`` messages."""
     store = get_typestore(Stores.ROS2_JAZZY)
     with AnyReader([source], default_typestore=store) as reader, Writer(target, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections}
-        images = 0
+        count = 0
         for connection, stamp, raw in reader.messages():
-            if connection.topic == "/cam0/image_raw":
-                images += 1
-                if images == 4:
-                    raw = b"\x00\x01\x00\x00garbage"
-                elif images == 7:
-                    msg = reader.deserialize(raw, connection.msgtype)
-                    msg.data = msg.data[:-10]
-                    raw = store.serialize_cdr(msg, connection.msgtype)
+            if connection.topic == topic:
+                count += 1
+                raw = edit(count, raw, lambda r: reader.deserialize(r, connection.msgtype),
+                           lambda m: store.serialize_cdr(m, connection.msgtype))
             writer.write(out[connection.id], stamp, raw)
+    return count
+
+
+def _copy_with_corrupt_images(source: Path, target: Path) -> None:
+    """Copy a ROS 2 bag; image 4 gets bytes that do not deserialise, image 7 a data array of the wrong size."""
+
+    def corrupt(n, raw, msg_of, raw_of):
+        if n == 4:
+            return b"\x00\x01\x00\x00garbage"
+        if n == 7:
+            msg = msg_of(raw)
+            msg.data = msg.data[:-10]
+            return raw_of(msg)
+        return raw
+
+    _copy_bag(source, target, "/cam0/image_raw", corrupt)
 
 
 def test_partly_corrupt_bag_is_evaluated_and_skips_are_reported(recordings, tmp_path):
@@ -174,25 +187,21 @@ def test_partly_corrupt_bag_is_evaluated_and_skips_are_reported(recordings, tmp_
 def _copy_with_camera_info_d(source: Path, target: Path, first_bad: int, last_bad: int = 10**9) -> int:
     """Copy a ROS 2 bag; its ``first_bad``-th to ``last_bad``-th CameraInfo (1-based) get an absurd D (k1 = 1e30:
     rectification maps every pixel outside the image). Returns the number of CameraInfo messages."""
-    store = get_typestore(Stores.ROS2_JAZZY)
-    with AnyReader([source], default_typestore=store) as reader, Writer(target, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store) for c in reader.connections}
-        infos = 0
-        for connection, stamp, raw in reader.messages():
-            if connection.topic == "/cam0/camera_info":
-                infos += 1
-                if first_bad <= infos <= last_bad:
-                    msg = reader.deserialize(raw, connection.msgtype)
-                    msg.d = np.array([1e30, 0.0, 0.0, 0.0, 0.0])
-                    raw = store.serialize_cdr(msg, connection.msgtype)
-            writer.write(out[connection.id], stamp, raw)
-    return infos
+
+    def absurd_d(n, raw, msg_of, raw_of):
+        if not first_bad <= n <= last_bad:
+            return raw
+        msg = msg_of(raw)
+        msg.d = np.array([1e30, 0.0, 0.0, 0.0, 0.0])
+        return raw_of(msg)
+
+    return _copy_bag(source, target, "/cam0/camera_info", absurd_d)
 
 
 def test_camera_infos_whose_rectification_keeps_nothing_are_skipped_and_the_last_usable_one_stays(recordings, tmp_path, monkeypatch):
-    from tartanvo_ros.replay import recording as recording_module
+    from msg_adapters import camera as camera_module
 
-    usable = recording_module._usable_camera
+    usable = camera_module.usable_camera_model
     bag = tmp_path / "bad_info"
     infos = _copy_with_camera_info_d(recordings["mcap"], bag, first_bad=3)
     spec = small_euroc_spec()
@@ -202,7 +211,7 @@ def test_camera_infos_whose_rectification_keeps_nothing_are_skipped_and_the_last
     assert metrics["messages_skipped"] == infos - 2  # each refused CameraInfo is counted (and parsed only once)
     assert metrics["run"]["messages skipped"] == f"{infos - 2} ({infos - 2} unusable camera_info)"
     parsed = []
-    monkeypatch.setattr(recording_module, "_usable_camera", lambda msg, rectified: parsed.append(msg) or usable(msg, rectified))
+    monkeypatch.setattr(camera_module, "usable_camera_model", lambda msg, rectified: parsed.append(msg) or usable(msg, rectified))
     with BagRecording(bag) as recording:
         cameras = [frame.camera for frame in recording.frames("/cam0/image_raw", "/cam0/camera_info", rectified=False)]
     assert len(cameras) == spec.n_frames and all(c is cameras[0] for c in cameras)  # info 1's model, kept throughout

@@ -35,14 +35,14 @@ import yaml
 
 from msg_adapters import (
     DISTORTION_COEFFICIENTS,
+    CameraInfoStream,
     CameraModel,
     base_image_topic,
-    camera_info_key,
-    check_rectified_coverage,
     compressed_image_to_mono8_or_bgr8,
     header_stamp_ns,
     image_to_mono8_or_bgr8,
     is_rectified_topic,
+    usable_camera_model,
 )
 from msg_adapters.compressed import TRANSPORT_SUFFIX
 from msg_adapters.errors import MsgAdapterError
@@ -274,29 +274,20 @@ class BagRecording:
         Frames before the first CameraInfo use the first one (drivers may log an image just before its
         CameraInfo). ``rectified``: the pixels are already rectified (``image_rect*`` topics).
         """
-        key: Optional[tuple[Any, ...]] = None  # the content of the CameraInfo ``camera`` came from
+        stream = CameraInfoStream(rectified)  # parses a repeated CameraInfo once
         if camera is None:
             if info_topic is None:
                 raise TopicError(f"{self.path}: neither a camera_info topic nor a calibration for {image_topic}")
-            camera, key = self._first_camera(info_topic, rectified)
+            camera = self._first_camera(info_topic, stream)
         topics = [image_topic] if info_topic is None else [image_topic, info_topic]
         compressed = self._msgtype(image_topic) == COMPRESSED_IMAGE_TYPE
-        refused: Optional[tuple[Any, ...]] = None  # the last unusable CameraInfo's content (not parsed again)
         for topic, bag_ns, msg in self.messages(topics):
             if topic == info_topic:
                 try:
-                    info_key: Optional[tuple[Any, ...]] = camera_info_key(msg)
+                    if stream.update(msg) and stream.model is not None:
+                        camera = stream.model
                 except MsgAdapterError:
-                    info_key = None  # malformed: refused by _usable_camera below
-                if info_key is not None and info_key == key:  # the same calibration again (drivers repeat it)
-                    continue
-                if info_key is None or info_key != refused:
-                    try:
-                        camera, key = _usable_camera(msg, rectified), info_key
-                        continue
-                    except MsgAdapterError:
-                        refused = info_key
-                self.skipped.add("unusable camera_info")
+                    self.skipped.add("unusable camera_info")
                 continue
             frame = _decode_frame(msg, bag_ns, camera, rectified, compressed)
             if frame is None:
@@ -308,25 +299,16 @@ class BagRecording:
         """The message type of ``topic``'s first connection; None if the bag has no such topic."""
         return next((c.msgtype for c in self._reader.connections if c.topic == topic), None)
 
-    def _first_camera(self, info_topic: str, rectified: bool) -> tuple[CameraModel, tuple[Any, ...]]:
-        """The camera model of the first usable CameraInfo on ``info_topic`` and that message's ``camera_info_key``
-        (a separate, short read)."""
+    def _first_camera(self, info_topic: str, stream: CameraInfoStream) -> CameraModel:
+        """The camera model of the first usable CameraInfo on ``info_topic`` (a separate, short read), taken by ``stream``."""
         last_error = ""
         for _, _, msg in self.messages([info_topic]):
             try:
-                return _usable_camera(msg, rectified), camera_info_key(msg)
+                if stream.update(msg) and stream.model is not None:
+                    return stream.model
             except MsgAdapterError as exc:
                 last_error = str(exc)
         raise TopicError(f"{self.path}: no usable CameraInfo on {info_topic}" + (f" (the last: {last_error})" if last_error else ""))
-
-
-def _usable_camera(msg: Any, rectified: bool) -> CameraModel:
-    """The camera model of a CameraInfo, as the node takes it: ``MsgAdapterError`` if it is malformed or (for raw
-    images) its rectification keeps less than ``MIN_RECTIFIED_COVERAGE`` of each frame."""
-    model = CameraModel.from_camera_info(msg)
-    if not rectified:
-        check_rectified_coverage(model)
-    return model
 
 
 @functools.cache
@@ -459,7 +441,7 @@ def euroc_camera_model(sensor: dict[str, Any], path: Path, rectified: bool = Fal
         roi=roi,
     )
     try:
-        return _usable_camera(info, rectified)
+        return usable_camera_model(info, rectified)
     except MsgAdapterError as exc:
         raise NotEuRoCError(f"{path}: unusable camera calibration ({exc})") from None
 
