@@ -467,24 +467,44 @@ def theoretical_peak_gflops(threads: int) -> float:
     return threads * mhz / 1e3 * per_cycle
 
 
-def fp32_peak_gflops(theoretical: float, gemm: "List[float]") -> float:
-    """The peak the % columns use: the larger of the theoretical peak and the best measured GEMM (a measured rate
-    above the theoretical one means the clock is higher than reported). The true peak may be higher still, so the
-    fractions are upper bounds."""
-    return max([theoretical, *gemm])
+def fp32_peak_gflops(theoretical: float, measured: "List[float]") -> float:
+    """The peak the % columns use: the larger of the theoretical peak and the best measured rate (GEMM or
+    convolution; a measured rate above the theoretical one means the clock is higher than reported). The true peak
+    may be higher still, so the fractions are upper bounds."""
+    return max([theoretical, *measured])
 
 
-def measured_gemm_gflops(threads: int, n: int = 2048, repeats: int = 5) -> float:
-    """Best fp32 GFLOP/s of an n x n matrix product on ``threads`` threads (an achievable peak)."""
-    torch.set_num_threads(threads)
-    a, b = torch.randn(n, n), torch.randn(n, n)
-    torch.mm(a, b)
+def _best_gflops(op: Callable[[], Any], flop: float, repeats: int) -> float:
+    op()
     best = float("inf")
     for _ in range(repeats):
         start = time.perf_counter()
-        torch.mm(a, b)
+        op()
         best = min(best, time.perf_counter() - start)
-    return 2 * n**3 / best / 1e9
+    return flop / best / 1e9
+
+
+def measured_gemm_gflops(threads: int, n: int = 2048, repeats: int = 5) -> float:
+    """Best fp32 GFLOP/s of an n x n matrix product on ``threads`` threads (an achievable peak; torch's GEMM is
+    MKL's, which runs AVX2 code on AMD CPUs, so this can be half of what the convolutions reach there)."""
+    torch.set_num_threads(threads)
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    return _best_gflops(lambda: torch.mm(a, b), 2 * n**3, repeats)
+
+
+CONV_PEAK_SHAPE = (128, 128, 112, 160)
+"""(in channels, out channels, height, width) of ``measured_conv_gflops``' 3x3 convolution: the size of the wide
+layers of PWC-Net's level-2 dense block, large enough to be bound by arithmetic."""
+
+
+def measured_conv_gflops(threads: int, repeats: int = 5) -> float:
+    """Best fp32 GFLOP/s of a 3x3 convolution (oneDNN, ``CONV_PEAK_SHAPE``) on ``threads`` threads: an achievable
+    peak that, unlike the GEMM, uses AVX-512 on AMD CPUs too."""
+    torch.set_num_threads(threads)
+    cin, cout, h, w = CONV_PEAK_SHAPE
+    x, weight = torch.randn(1, cin, h, w), torch.randn(cout, cin, 3, 3)
+    with torch.inference_mode():
+        return _best_gflops(lambda: torch.nn.functional.conv2d(x, weight, padding=1), 2 * cin * cout * 9 * h * w, repeats)
 
 
 def machine_description() -> str:
@@ -559,16 +579,20 @@ def main(argv: "List[str] | None" = None) -> int:
     if args.rounds < 1:
         parser.error("--rounds must be >= 1")
     peak_threads = args.threads or os.cpu_count() or 1
-    gemm_runs = [measured_gemm_gflops(peak_threads)]  # before and after the passes: the host's speed drifts
+    # before and after the passes: the host's speed drifts
+    gemm_runs, conv_runs = [measured_gemm_gflops(peak_threads)], [measured_conv_gflops(peak_threads)]
     passes = run_rounds(args.cases, args.rounds, args.repeats, args.device, args.threads)
     gemm_runs.append(measured_gemm_gflops(peak_threads))
+    conv_runs.append(measured_conv_gflops(peak_threads))
     results = [median_round([r for p in passes for r in p if r["case"] == c]) for c in args.cases]
     theoretical = args.peak_gflops or theoretical_peak_gflops(peak_threads)
-    peak = fp32_peak_gflops(theoretical, [] if args.peak_gflops else gemm_runs)
+    peak = fp32_peak_gflops(theoretical, [] if args.peak_gflops else gemm_runs + conv_runs)
     gemm = max(gemm_runs)
     print(f"machine: {machine_description()}")
     print(f"fp32 on {peak_threads} threads: theoretical peak {theoretical:.0f} GFLOP/s, 2048^3 GEMM measured "
-          f"{gemm_runs[0]:.0f} before / {gemm_runs[1]:.0f} after the cases; % columns against {peak:.0f} (the larger)")
+          f"{gemm_runs[0]:.0f} before / {gemm_runs[1]:.0f} after the cases, 3x3 convolution "
+          f"{'x'.join(map(str, CONV_PEAK_SHAPE))} {conv_runs[0]:.0f} / {conv_runs[1]:.0f}; "
+          f"% columns against {peak:.0f} (the largest)")
     print(format_table(results, peak, gemm))
     by = {r["case"]: r for r in results}
     if "official-plain" in by and "official-optimised" in by:
@@ -609,10 +633,16 @@ def main(argv: "List[str] | None" = None) -> int:
             f"the node): p99 = {node_result['p99_over_compute']:.2f}x compute; the node's "
             f"own inference {node_result['node_inference_ms_mean']:.1f} ms: p99 = {node_result['p99_over_node_inference']:.2f}x"
         )
+        print(
+            f"the same frames through VOSession.process in this process, paced at {node_result['rate_hz']:.0f} Hz as the "
+            f"node gets them (no DDS): p50 {node_result['paced_compute_ms_p50']:.1f} ms, p99 "
+            f"{node_result['paced_compute_ms_p99']:.1f} ms; the node's p50 latency is "
+            f"{node_result['latency_ms_p50'] - node_result['paced_compute_ms_p50']:.1f} ms above it"
+        )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"machine": machine_description(), "peak_gflops": peak, "theoretical_gflops": theoretical,
-                       "gemm_gflops": gemm_runs, "results": results,
+                       "gemm_gflops": gemm_runs, "conv_gflops": conv_runs, "results": results,
                        "passes": passes, "node": node_result}, fh, indent=1)
     return 0
 

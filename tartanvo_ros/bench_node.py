@@ -136,6 +136,7 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
         log.close()
     compute_after_ms = _pipeline_compute_ms(gray, k, model)
     compute_ms = 0.5 * (compute_before_ms + compute_after_ms)
+    paced = _pipeline_compute_times_ms(gray, k, model, period_s=1.0 / rate_hz)[warmup:]
     ms = np.array(latencies[warmup:]) * 1e3
     return {
         "frames_published": frames,
@@ -150,14 +151,23 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
         "p99_over_compute": float(np.percentile(ms, 99)) / compute_ms if len(ms) else float("nan"),
         "node_inference_ms_mean": node_inference[-1] if node_inference else float("nan"),
         "p99_over_node_inference": float(np.percentile(ms, 99)) / node_inference[-1] if len(ms) and node_inference else float("nan"),
+        "paced_compute_ms_p50": float(np.percentile(paced, 50)),
+        "paced_compute_ms_p99": float(np.percentile(paced, 99)),
     }
 
 
 def _pipeline_compute_ms(frames: List[np.ndarray], k: Any, model: Any) -> float:
-    """Median ``VOSession.process`` time (ms) over ``frames`` in this process, with the node's model and threads."""
+    """Median ``VOSession.process`` time (ms) over ``frames`` in this process, back to back, with the node's model and
+    threads."""
+    return float(np.median(_pipeline_compute_times_ms(frames, k, model)))
+
+
+def _pipeline_compute_times_ms(frames: List[np.ndarray], k: Any, model: Any, period_s: float = 0.0) -> List[float]:
+    """``VOSession.process`` times (ms) of ``frames[1:]`` in this process with the node's model and threads: back to
+    back, or one frame every ``period_s`` (sleeping in between, as the node waits for its camera: on a virtual
+    machine an idle core can take milliseconds to come back, and caches go cold)."""
     import torch
 
-    from .bench import _time
     from .pipeline import PipelineConfig, VOSession, recommended_torch_threads
 
     previous_threads = torch.get_num_threads()
@@ -165,8 +175,14 @@ def _pipeline_compute_ms(frames: List[np.ndarray], k: Any, model: Any) -> float:
     try:
         session = VOSession(model, PipelineConfig())
         session.process(frames[0], 0, k)
-        times = _time(lambda i: session.process(frames[i + 1], (i + 1) * 100_000_000, k), len(frames) - 1, 0,
-                      torch.device("cpu"))
+        times = []
+        for i, frame in enumerate(frames[1:], start=1):
+            start = time.perf_counter()
+            session.process(frame, i * 100_000_000, k)
+            elapsed = time.perf_counter() - start
+            times.append(1e3 * elapsed)
+            if period_s > elapsed:
+                time.sleep(period_s - elapsed)
     finally:
         torch.set_num_threads(previous_threads)
-    return float(np.median(times))
+    return times

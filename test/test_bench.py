@@ -32,7 +32,7 @@ def test_lockstep_times_both_sides_in_turn_and_returns_a_table_row() -> None:
     assert row["peak_rss_mb"] > 0
 
 
-def test_the_peak_is_the_larger_of_the_theoretical_and_the_measured_gemm() -> None:
+def test_the_peak_is_the_larger_of_the_theoretical_and_the_measured_rates() -> None:
     assert bench.fp32_peak_gflops(269.0, [225.0, 240.0]) == 269.0
     assert bench.fp32_peak_gflops(269.0, [300.0, 332.0]) == 332.0  # a GEMM above it: the clock is higher than reported
 
@@ -90,3 +90,34 @@ def test_default_pipeline_cases_run_the_bundled_model_with_the_preset_their_suff
     assert row["dis_preset"] == preset and row["case"] == case and len(row["ms"]) == 1
     if backend is not None:
         assert row["inference_backend"] == backend
+
+
+def test_the_conv_peak_is_a_rate_of_the_convolutions_arithmetic(monkeypatch: pytest.MonkeyPatch) -> None:
+    """2 * Cin * Cout * 9 * H * W FLOPs over the best time: a tiny shape, a few calls."""
+    monkeypatch.setattr(bench, "CONV_PEAK_SHAPE", (4, 4, 8, 8))
+    rate = bench.measured_conv_gflops(threads=1, repeats=2)
+    assert 0.0 < rate < 1e4
+
+
+def test_paced_compute_sleeps_to_the_period_and_times_only_the_work(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The node benchmark's paced reference: one frame per period, each timed without the sleep after it."""
+    import time
+
+    from tartanvo_ros import bench_node, pipeline
+
+    class FakeSession:
+        def __init__(self, *args: object) -> None:
+            pass
+
+        def process(self, frame: object, stamp_ns: int, k: object) -> None:
+            time.sleep(0.002)
+
+    monkeypatch.setattr(pipeline, "VOSession", FakeSession)
+    monkeypatch.setattr(pipeline, "recommended_torch_threads", lambda model: 1)
+    start = time.perf_counter()
+    times = bench_node._pipeline_compute_times_ms([None] * 6, None, None, period_s=0.02)
+    elapsed = time.perf_counter() - start
+    assert len(times) == 5 and all(2.0 <= t < 15.0 for t in times)
+    assert elapsed >= 5 * 0.02 - 1e-3  # paced: the sleeps are there, but outside the timed work
+    back_to_back = bench_node._pipeline_compute_times_ms([None] * 6, None, None)
+    assert len(back_to_back) == 5 and sum(back_to_back) < 0.1 * 1e3
