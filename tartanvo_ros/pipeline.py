@@ -150,7 +150,7 @@ class PipelineConfig:
     inference_backend: str = "auto"
     """``network.onnx_backend.BACKENDS``: what runs the pose network and (fp32) PWC-Net's feature encoder on the CPU.
     ONNX Runtime is faster than torch there (pose network ~2x, encoder ~1.3x on these CPUs; outputs equal to ~1e-6
-    relative, README "Speed"); its thread count is torch's when the session is created."""
+    relative, docs/speed_history.md); its thread count is torch's when the session is created."""
 
     def __post_init__(self) -> None:
         if self.motion not in MOTION_SOURCES:
@@ -170,7 +170,7 @@ def recommended_torch_threads(model: VONet, cpu_count: Optional[int] = None) -> 
     """CPU threads for torch with this model: 1 with the DIS matcher, all cores with the matching network.
 
     With DIS the pose network is small and a second torch thread mostly spins while OpenCV's DIS threads need
-    the cores (measured on 2 cores: 25-29 ms per frame with 1 thread against 30-31 ms with 2, README "Speed").
+    the cores (measured on the 2 cores of the Intel development host, 2026-12-13: 25-29 ms per frame with 1 thread against 30-31 ms with 2).
     """
     if isinstance(model.flowNet, DISMatcher):
         return 1
@@ -437,7 +437,7 @@ def recommended_opencv_threads(model: VONet, cpu_count: Optional[int] = None) ->
     ``recommended_matching_workers``) already fill the cores, else ``None`` (leave OpenCV's default).
 
     Two DIS flows at once, each splitting its work over OpenCV's one shared thread pool, took ~12 % longer per flow
-    than two single-threaded ones on 2 cores (README "Speed"). Process-wide: set it where the process only replays.
+    than two single-threaded ones on 2 cores (docs/speed_history.md). Process-wide: set it where the process only replays.
     """
     cores = cpu_count or os.cpu_count() or 1
     if isinstance(model.flowNet, DISMatcher) and recommended_matching_workers(model, cores) >= cores:

@@ -4,7 +4,7 @@
 the tens of megabytes of activations the published network allocates for every pair are page-faulted and
 zeroed afresh each time (~150-250 MB of minor faults per pair, measured with ``getrusage``). Keeping freed
 memory in the process removes those faults: the optimised official network ran 519 ms instead of 561 ms
-(medians of three runs, README "Speed"). Peak RSS grows by a few percent; memory is reused, not leaked.
+(medians of three runs on the Intel development host, 2026-12-13). Peak RSS grows by a few percent; memory is reused, not leaked.
 """
 from __future__ import annotations
 

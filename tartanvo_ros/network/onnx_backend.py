@@ -2,7 +2,7 @@
 
 Two parts of the model are exported: the pose network (VOFlowRes) and PWC-Net's per-frame feature encoder (its
 decoder, with the correlation, the warps and the Winograd dense blocks, stays in torch). ONNX Runtime's CPU kernels
-run them faster than PyTorch on these 2-core machines (README "Speed": the bundled width-0.25 pose network ~2 against
+run them faster than PyTorch on these 2-core machines (docs/speed_history.md: the bundled width-0.25 pose network ~2 against
 ~4.7 ms on one thread, the published width 11.4 against 13.5 ms on two, the encoder ~26 against ~33 ms a frame), with
 the same outputs to ~1e-6 relative (pinned at 1e-4 by ``test/test_onnx_backend.py``).
 

@@ -66,7 +66,7 @@ class VOFlowRes(DerivedWeights):
 
     CPU inference (gradients off) runs channels-last, with channels-last copies of the kernels kept (``derived``):
     PyTorch's convolutions are faster that way on these small maps (width 0.25: 3.1-3.4 against 4.1-4.4 ms a pair on one
-    core, README "Speed"). Training keeps the default layout (torch 2.13's CPU backward crashed on this network
+    core, docs/speed_history.md). Training keeps the default layout (torch 2.13's CPU backward crashed on this network
     channels-last).
     """
 

@@ -153,7 +153,7 @@ def replay_parser(prog: str = PROG) -> argparse.ArgumentParser:
                         "refinement, or the essential-matrix baseline")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:N)")
     p.add_argument("--precision", choices=PRECISIONS, default="fp32",
-                   help="matching-network arithmetic (bf16: PWC-Net only, see README 'Speed')")
+                   help="matching-network arithmetic (bf16: PWC-Net only, see docs/speed_history.md)")
     p.add_argument("--inference-backend", choices=BACKENDS, default=PipelineConfig.inference_backend,
                    help="what runs the pose network and PWC-Net's encoder on the CPU (default auto: ONNX Runtime when "
                         "installed, else torch)")
