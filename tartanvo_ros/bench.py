@@ -12,7 +12,9 @@ its peak RSS is its own. Cases:
   memory kept by the allocator (``runtime.keep_freed_memory``, as in the node; the plain case runs with
   the default allocator).
   With ONNX Runtime installed it runs the pose network and the per-frame encoder there, as ``VOSession`` does by
-  default (``inference_backend="auto"``); ``official-optimised-torch``: the same path all in torch.
+  default (``inference_backend="auto"``); ``official-optimised-torch``: the same path all in torch. On AMD CPUs the
+  Winograd convolutions' batched products run through oneDNN (``winograd.use_onednn_products``);
+  ``official-optimised-bmm`` runs them through ``torch.bmm`` (MKL) instead, as on Intel CPUs.
 - ``official-optimised-bf16``: the optimised path with the matching network under bf16 autocast
   (``precision="bf16"``), plus its deviation from fp32 on the first pair (same weights).
 - ``official-lockstep``: ``official-plain`` and ``official-optimised`` in two processes (same weights and frames,
@@ -67,7 +69,7 @@ import torch
 
 from .checkpoint import BUNDLED_DIS_PRESET, ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 from .device import DeviceError, resolve_device
-from .network import VONet, correlation, correlation_reference
+from .network import VONet, correlation, correlation_reference, winograd
 from .network.onnx_backend import OnnxEncoder, OnnxPoseNet, wants_onnxruntime
 from .network.pwcnet import FLOW_NORM
 from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads, use_recommended_opencv_threads
@@ -138,11 +140,18 @@ def _official_model(device: torch.device, plain: bool) -> VONet:
 
 
 def _count_gflop(fn: Callable[[], Any]) -> float:
+    """GFLOP that ``fn`` executes, counted by torch's FLOP counter. oneDNN's matrix product (``winograd``'s
+    products on AMD CPUs) is invisible to that counter, so the count runs them as ``torch.bmm``: the same arithmetic."""
     from torch.utils.flop_counter import FlopCounterMode
 
     counter = FlopCounterMode(display=False)
-    with counter:
-        fn()
+    onednn = winograd.use_onednn_products
+    winograd.use_onednn_products = False
+    try:
+        with counter:
+            fn()
+    finally:
+        winograd.use_onednn_products = onednn
     return counter.get_total_flops() / 1e9
 
 
@@ -216,6 +225,8 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
     frames = [_tensor(f, device) for f in _frames(repeats + 3, 448, 640)]
     layer = torch.rand(1, 2, 112, 160, device=device)
     model = _official_model(device, plain=(name == "official-plain"))
+    if name == "official-optimised-bmm":
+        winograd.use_onednn_products = False  # this case's own process
     if name == "official-plain":
         step: Callable[[int], Any] = lambda i: model(frames[i], frames[i + 1], layer)  # noqa: E731
     elif name.startswith("official-optimised"):

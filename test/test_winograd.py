@@ -91,8 +91,13 @@ def _decode(net: PWCDCNet, im1: torch.Tensor, im2: torch.Tensor, winograd: bool)
         return net.decode(net.encode(im1), net.encode(im2))
 
 
-def test_winograd_decoder_equals_the_direct_one():
-    """Levels 2-3 dense blocks and the context network as Winograd convolutions, batched, within 1e-4 relative."""
+@pytest.mark.parametrize("onednn", [True, False], ids=["onednn-products", "bmm-products"])
+def test_winograd_decoder_equals_the_direct_one(onednn: bool, monkeypatch: pytest.MonkeyPatch):
+    """Levels 2-3 dense blocks and the context network as Winograd convolutions, batched, within 1e-4 relative,
+    with the 36 products through oneDNN or through torch.bmm."""
+    if onednn and winograd._ONEDNN_LINEAR is None:
+        pytest.skip("this torch build has no oneDNN linear op")
+    monkeypatch.setattr(winograd, "use_onednn_products", onednn)
     net = _random_net(4)
     gen = torch.Generator().manual_seed(5)
     im1 = torch.rand(2, 3, 128, 192, generator=gen)
@@ -154,3 +159,28 @@ def test_default_decoder_can_be_trained_through():
     net.decode(net.encode(im1), net.encode(im2)).square().mean().backward()
     grad = net.conv2_0[0].weight.grad
     assert grad is not None and torch.isfinite(grad).all() and grad.abs().sum() > 0
+
+
+def test_batched_product_equals_bmm_on_column_slices():
+    """The dense blocks multiply a column slice of the transformed map (rows strided): oneDNN's products match bmm's."""
+    if winograd._ONEDNN_LINEAR is None:
+        pytest.skip("this torch build has no oneDNN linear op")
+    gen = torch.Generator().manual_seed(9)
+    wide = torch.randn(36, 50, 23, generator=gen)
+    transformed = wide[..., 7:]  # (36, 50, 16), row stride 23
+    kernels = torch.randn(36, 16, 5, generator=gen)
+    expected = torch.bmm(transformed.double(), kernels.double())
+    actual = winograd.batched_product(transformed, kernels)
+    assert actual.shape == (36, 50, 5) and actual.dtype == torch.float32
+    assert _rel(actual.double(), expected) < 1e-6
+    # float64 (and any non-fp32 input) takes torch.bmm
+    torch.testing.assert_close(winograd.batched_product(transformed.double(), kernels.double()), expected, rtol=0, atol=0)
+
+
+def test_onednn_products_are_chosen_for_amd_cpus_only(tmp_path):
+    """MKL's GEMM runs AVX2 code on AMD CPUs only: the vendor decides, and an unreadable cpuinfo means no."""
+    amd, intel = tmp_path / "amd", tmp_path / "intel"
+    amd.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\n")
+    intel.write_text("processor\t: 0\nvendor_id\t: GenuineIntel\ncpu family\t: 6\n")
+    assert winograd._amd_cpu(str(amd)) and not winograd._amd_cpu(str(intel))
+    assert not winograd._amd_cpu(str(tmp_path / "missing"))

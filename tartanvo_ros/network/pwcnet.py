@@ -246,7 +246,7 @@ class PWCDCNet(DerivedWeights):
         winograd.transform_input(buf[..., start:], transformed[..., start:])
         for i, cout in enumerate(_DENSE_CHANNELS):
             kernels, bias = self._winograd_weight(f"conv{level}_{i}")
-            products = torch.bmm(transformed[..., start:], kernels)
+            products = winograd.batched_product(transformed[..., start:], kernels)
             start -= cout
             out = buf[:, 1 : h + 1, 1 : w + 1, start : start + cout]
             winograd.transform_output(products, bias, out)
@@ -260,7 +260,7 @@ class PWCDCNet(DerivedWeights):
         b = buf.shape[0]
         kernels, bias = self._winograd_weight("dc_conv1")
         x = buf.new_empty((b, h, w, kernels.shape[2]))
-        winograd.transform_output(torch.bmm(transformed, kernels), bias, x)
+        winograd.transform_output(winograd.batched_product(transformed, kernels), bias, x)
         F.leaky_relu(x, 0.1, inplace=True)
         for i in range(2, 7):
             kernels, bias = self._winograd_weight(f"dc_conv{i}")

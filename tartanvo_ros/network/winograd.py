@@ -13,13 +13,16 @@ channel runs are contiguous; transformed maps are ``(36, P, C)`` with ``P = B * 
 reading channels ``[c0, c1)`` of a densely connected block is one batched product on a column slice (no
 copy, no concatenation).
 
+The 36 products are ``batched_product``: ``torch.bmm`` (MKL), or on AMD CPUs oneDNN's matrix product, one window
+position at a time (MKL runs AVX2 code there).
+
 Only the matching network's CPU path uses this (``PWCDCNet`` with ``fast=True``, gradients off, no autocast):
 oneDNN has no Winograd kernels for these CPUs, while cuDNN picks its own on a GPU, and in bf16 the transforms'
 rounding error would be too large.
 """
 from __future__ import annotations
 
-from typing import Tuple
+from typing import Callable, Optional, Tuple
 
 import torch
 
@@ -78,6 +81,50 @@ def transform_weight(weight: torch.Tensor) -> torch.Tensor:
     g = _KERNEL_TRANSFORM.to(weight.device)
     u = g @ weight.detach().to(torch.float64).reshape(k * c, 9).T  # (36, K*C)
     return u.to(weight.dtype).reshape(36, k, c).transpose(1, 2).contiguous()
+
+
+def _onednn_linear() -> Optional[Callable[..., torch.Tensor]]:
+    """oneDNN's matrix product (``torch.ops.mkldnn._linear_pointwise``, the op torch's own compiler emits for fp32
+    linear layers on the CPU), or None where this torch build lacks it."""
+    if not torch.backends.mkldnn.is_available():
+        return None
+    try:
+        return torch.ops.mkldnn._linear_pointwise  # type: ignore[no-any-return]
+    except (AttributeError, RuntimeError):
+        return None
+
+
+def _amd_cpu(cpuinfo: str = "/proc/cpuinfo") -> bool:
+    """Whether this is an AMD x86 CPU (``vendor_id`` in ``cpuinfo``; False where that file cannot be read)."""
+    try:
+        with open(cpuinfo) as fh:
+            return any(line.startswith("vendor_id") and "AuthenticAMD" in line for line in fh)
+    except OSError:
+        return False
+
+
+_ONEDNN_LINEAR = _onednn_linear()
+use_onednn_products = _ONEDNN_LINEAR is not None and _amd_cpu()
+"""Whether ``batched_product`` runs oneDNN's matrix product instead of ``torch.bmm``: on AMD CPUs, when torch has
+the op. torch's ``bmm`` is MKL's GEMM, which runs AVX2 code on AMD CPUs (AVX-512 on Intel ones): on a 2-core AMD
+EPYC with AVX-512, oneDNN did the large products of the dense blocks 1.6-1.7x faster, and the optimised official
+network's pair ~12 % faster (README "Speed", session 12). On Intel CPUs ``bmm`` stays (not compared there). A
+module-level switch, also for tests and comparisons."""
+
+
+def batched_product(transformed: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
+    """The 36 products ``(36, P, C) x (36, C, K) -> (36, P, K)`` of a Winograd convolution.
+
+    ``transformed`` may be a column slice of a wider transformed map (its rows strided). fp32 CPU tensors go through
+    oneDNN's matrix product, one window position at a time (``use_onednn_products``), anything else through
+    ``torch.bmm``; the two agree to fp32 rounding (~1e-6 relative).
+    """
+    if _ONEDNN_LINEAR is None or not use_onednn_products or transformed.device.type != "cpu" or transformed.dtype != torch.float32:
+        return torch.bmm(transformed, kernels)
+    out = transformed.new_empty((transformed.shape[0], transformed.shape[1], kernels.shape[2]))
+    for window in range(transformed.shape[0]):
+        out[window] = _ONEDNN_LINEAR(transformed[window], kernels[window].t(), None, "none", [], "")
+    return out
 
 
 def transform_input(buffer: torch.Tensor, out: torch.Tensor, rows_per_step: int = 2) -> None:
@@ -141,5 +188,5 @@ def conv3x3(x: torch.Tensor, weight_t: torch.Tensor, bias: torch.Tensor, dilatio
     transform_input(buffer, transformed)
     k = weight_t.shape[2]
     out = x.new_empty((b, h, w, k))
-    transform_output(torch.bmm(transformed, weight_t), bias, out.view(b, sh, d, sw, d, k).permute(0, 2, 4, 1, 3, 5))
+    transform_output(batched_product(transformed, weight_t), bias, out.view(b, sh, d, sw, d, k).permute(0, 2, 4, 1, 3, 5))
     return out
