@@ -74,13 +74,16 @@ def padded_buffer(batch: int, height: int, width: int, channels: int, like: torc
 
 
 def transform_weight(weight: torch.Tensor) -> torch.Tensor:
-    """Kernels ``(K, C, 3, 3)`` as the transformed ``(36, C, K)`` matrices ``G g G^T`` (computed in float64)."""
+    """Kernels ``(K, C, 3, 3)`` as the transformed ``(36, C, K)`` matrices ``G g G^T`` (computed in float64).
+
+    The result is the transposed view of a contiguous ``(36, K, C)`` tensor: ``torch.bmm`` takes it as it is, and
+    oneDNN's product (``batched_product``) takes each ``(K, C)`` matrix without a copy."""
     if weight.dim() != 4 or weight.shape[2:] != (3, 3):
         raise ValueError(f"Winograd F(4x4, 3x3) needs (K, C, 3, 3) kernels, got {tuple(weight.shape)}")
     k, c = weight.shape[:2]
     g = _KERNEL_TRANSFORM.to(weight.device)
     u = g @ weight.detach().to(torch.float64).reshape(k * c, 9).T  # (36, K*C)
-    return u.to(weight.dtype).reshape(36, k, c).transpose(1, 2).contiguous()
+    return u.to(weight.dtype).reshape(36, k, c).transpose(1, 2)
 
 
 def _onednn_linear() -> Optional[Callable[..., torch.Tensor]]:
