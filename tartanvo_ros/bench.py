@@ -40,10 +40,11 @@ Peak RSS is read right after the timed pairs (the FLOP-counting passes and bf16'
 
 Timings do not depend on the weights' values, so the published architecture is timed with random
 weights (the official file cannot be downloaded here). The achieved fraction of the fp32 peak is given
-against the larger of the theoretical peak of this CPU (cores x clock x fp32 FLOP/cycle: 32 with AVX2 FMA,
-64 with two AVX-512 FMA units; the clock as the OS reports it, which on a VM can be below the turbo clock) and
-the rate a large fp32 matrix product reaches here (measured before and after the cases), and against that GEMM
-rate alone. Rates use
+against the largest of the theoretical peak of this CPU (cores x clock x fp32 FLOP/cycle: 32 with AVX2 FMA,
+64 with two AVX-512 FMA units; the clock as the OS reports it, which on a VM can be below the turbo clock), the
+rate a large fp32 matrix product reaches here and the rate of a compute-bound 3x3 convolution (both measured before
+and after the cases; torch's GEMM is MKL's, which runs AVX2 code on AMD CPUs, the convolution oneDNN's), and against
+the GEMM rate alone. Rates use
 the FLOPs a case executes (counted as it runs); a last column divides the architecture's direct-convolution
 FLOPs by the time, which is what an fp32 limit of the published architecture refers to (Winograd
 convolutions execute fewer).
@@ -141,7 +142,9 @@ def _official_model(device: torch.device, plain: bool) -> VONet:
 
 def _count_gflop(fn: Callable[[], Any]) -> float:
     """GFLOP that ``fn`` executes, counted by torch's FLOP counter. oneDNN's matrix product (``winograd``'s
-    products on AMD CPUs) is invisible to that counter, so the count runs them as ``torch.bmm``: the same arithmetic."""
+    products on AMD CPUs) is invisible to that counter, so the count runs them as ``torch.bmm``: the same arithmetic.
+    It switches a module-wide setting: call it only while no other thread runs the network (the benchmark counts
+    after timing)."""
     from torch.utils.flop_counter import FlopCounterMode
 
     counter = FlopCounterMode(display=False)
@@ -225,8 +228,6 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
     frames = [_tensor(f, device) for f in _frames(repeats + 3, 448, 640)]
     layer = torch.rand(1, 2, 112, 160, device=device)
     model = _official_model(device, plain=(name == "official-plain"))
-    if name == "official-optimised-bmm":
-        winograd.use_onednn_products = False  # this case's own process
     if name == "official-plain":
         step: Callable[[int], Any] = lambda i: model(frames[i], frames[i + 1], layer)  # noqa: E731
     elif name.startswith("official-optimised"):
@@ -243,6 +244,8 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
         step = lambda i: runner(x)  # noqa: E731
     else:
         raise ValueError(f"unknown case {name!r}")
+    if name == "official-optimised-bmm":
+        step = _with_bmm_products(step)
     def count() -> Dict[str, Any]:
         # A streaming step(0) starts without a cached pyramid and encodes both frames: one encoder pass is not per pair.
         encoder = _count_gflop(lambda: model.encode(frames[0])) if name.startswith("official-optimised") else 0.0
@@ -253,8 +256,8 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
             counted = lambda i: model.pose_from_flow(flow, layer)  # noqa: E731
         elif name.startswith("official-optimised") and _uses_onnx(name, device):
             counted = _streaming_step(model, frames, layer, bf16=name.endswith("-bf16"))
-        for key, winograd in (("gflop_per_pair", True), ("gflop_direct_per_pair", False)):
-            model.flowNet.winograd = winograd
+        for key, use_winograd in (("gflop_per_pair", True), ("gflop_direct_per_pair", False)):
+            model.flowNet.winograd = use_winograd
             counts[key] = _count_gflop(lambda: counted(0)) - encoder
         model.flowNet.winograd = True
         if name.endswith("-bf16"):
@@ -262,6 +265,20 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
         return counts
 
     return step, count
+
+
+def _with_bmm_products(step: Callable[[int], Any]) -> Callable[[int], Any]:
+    """``step`` with the Winograd products through ``torch.bmm`` (``official-optimised-bmm``), the module's setting
+    restored after each call."""
+    def bmm_step(i: int) -> Any:
+        onednn = winograd.use_onednn_products
+        winograd.use_onednn_products = False
+        try:
+            return step(i)
+        finally:
+            winograd.use_onednn_products = onednn
+
+    return bmm_step
 
 
 def _uses_onnx(name: str, device: torch.device) -> bool:
@@ -616,8 +633,9 @@ def main(argv: "List[str] | None" = None) -> int:
         ratios = [next(r for r in p if r["case"] == "official-lockstep")["ratio"] for p in passes]
         lock = by["official-lockstep"]
         print(f"official architecture in lockstep (plain port and optimised path in two processes, timed pair by pair in "
-              f"turn): plain {lock['plain_ms_median']:.1f} ms / optimised {lock['ms_median']:.1f} ms = {statistics.median(ratios):.2f}x"
-              + (f" (median of the passes: {', '.join(f'{x:.2f}x' for x in ratios)})" if len(ratios) > 1 else ""))
+              f"turn): plain {lock['plain_ms_median']:.1f} ms, optimised {lock['ms_median']:.1f} ms"
+              + (" (the median pass)" if len(ratios) > 1 else "") + f"; plain/optimised {statistics.median(ratios):.2f}x"
+              + (f" (median of the passes' ratios: {', '.join(f'{x:.2f}x' for x in ratios)})" if len(ratios) > 1 else ""))
     if "official-optimised-bf16" in by:
         d = by["official-optimised-bf16"]["deviation_from_fp32"]
         print(f"bf16 against fp32 (same random weights, bench pair 0-1): flow EPE median {d['epe_px_median']:.3f} px, "

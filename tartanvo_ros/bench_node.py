@@ -8,7 +8,9 @@ The frames are the rendered EuRoC-like ones of ``tartanvo-bench``'s default-pipe
 compared with two compute times: the same frames through ``VOSession.process`` in this process, back to back with
 the node's threads, measured before the node starts and again after it stopped (the host's speed drifts; the ratio
 uses their mean), and the node's own mean inference time (``inference_ms_mean`` of its ``/diagnostics``, last 50
-frames, paced at ``rate_hz`` beside DDS).
+frames, paced at ``rate_hz`` beside DDS). A third reference tells the node's own cost from the compute's: the same
+frames through ``VOSession.process`` in this process once more, paced at ``rate_hz`` as the node gets them, without
+DDS (``paced_compute_ms_p50`` / ``_p99``; it adds ``frames / rate_hz`` seconds to the run).
 
 Isolation: an existing ``ROS_DOMAIN_ID`` is kept (else ``DOMAIN_ID``), and the node's outputs are remapped to
 ``/tartanvo_bench_<pid>/...``, so two runs on one host do not see each other's odometry.
@@ -151,8 +153,8 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
         "p99_over_compute": float(np.percentile(ms, 99)) / compute_ms if len(ms) else float("nan"),
         "node_inference_ms_mean": node_inference[-1] if node_inference else float("nan"),
         "p99_over_node_inference": float(np.percentile(ms, 99)) / node_inference[-1] if len(ms) and node_inference else float("nan"),
-        "paced_compute_ms_p50": float(np.percentile(paced, 50)),
-        "paced_compute_ms_p99": float(np.percentile(paced, 99)),
+        "paced_compute_ms_p50": float(np.percentile(paced, 50)) if paced else float("nan"),
+        "paced_compute_ms_p99": float(np.percentile(paced, 99)) if paced else float("nan"),
     }
 
 
@@ -175,10 +177,11 @@ def _pipeline_compute_times_ms(frames: List[np.ndarray], k: Any, model: Any, per
     try:
         session = VOSession(model, PipelineConfig())
         session.process(frames[0], 0, k)
+        step_ns = int(period_s * 1e9) or 100_000_000  # the stamps follow the pacing (back to back: as at 10 Hz)
         times = []
         for i, frame in enumerate(frames[1:], start=1):
             start = time.perf_counter()
-            session.process(frame, i * 100_000_000, k)
+            session.process(frame, i * step_ns, k)
             elapsed = time.perf_counter() - start
             times.append(1e3 * elapsed)
             if period_s > elapsed:

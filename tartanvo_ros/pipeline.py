@@ -436,7 +436,7 @@ def recommended_opencv_threads(model: VONet, cpu_count: Optional[int] = None) ->
     """OpenCV's thread count for ``pipelined`` with this model: 1 when its DIS flows (one thread each,
     ``recommended_matching_workers``) already fill the cores, else ``None`` (leave OpenCV's default).
 
-    Two DIS flows at once, each splitting its work over OpenCV's one shared thread pool, took ~12 % longer per flow
+    Two DIS flows at once, each splitting its work over OpenCV's one shared thread pool, took ~13 % longer per flow
     than two single-threaded ones on 2 cores (docs/speed_history.md). Process-wide: set it where the process only replays.
     """
     cores = cpu_count or os.cpu_count() or 1

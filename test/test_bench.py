@@ -93,10 +93,47 @@ def test_default_pipeline_cases_run_the_bundled_model_with_the_preset_their_suff
 
 
 def test_the_conv_peak_is_a_rate_of_the_convolutions_arithmetic(monkeypatch: pytest.MonkeyPatch) -> None:
-    """2 * Cin * Cout * 9 * H * W FLOPs over the best time: a tiny shape, a few calls."""
-    monkeypatch.setattr(bench, "CONV_PEAK_SHAPE", (4, 4, 8, 8))
-    rate = bench.measured_conv_gflops(threads=1, repeats=2)
-    assert 0.0 < rate < 1e4
+    """2 * Cin * Cout * 9 * H * W FLOPs over the best time of a real convolution of that shape."""
+    import torch
+
+    monkeypatch.setattr(bench, "CONV_PEAK_SHAPE", (4, 3, 8, 6))
+    seen = {}
+
+    def best(op, flop, repeats):
+        seen["flop"], seen["out"] = flop, op()
+        return 1.0
+
+    monkeypatch.setattr(bench, "_best_gflops", best)
+    threads = torch.get_num_threads()
+    try:
+        assert bench.measured_conv_gflops(threads=1, repeats=2) == 1.0
+    finally:
+        torch.set_num_threads(threads)
+    assert seen["flop"] == 2 * 4 * 3 * 9 * 8 * 6 and seen["out"].shape == (1, 3, 8, 6)
+
+
+def test_the_flop_count_sees_the_onednn_products(monkeypatch: pytest.MonkeyPatch) -> None:
+    """oneDNN's op is invisible to torch's counter: the count runs the products as bmm, then restores the setting."""
+    import torch
+
+    from tartanvo_ros.network import winograd
+
+    if winograd._ONEDNN_LINEAR is None:
+        pytest.skip("this torch build has no oneDNN linear op")
+    monkeypatch.setattr(winograd, "use_onednn_products", True)
+    transformed, kernels = torch.randn(36, 10, 4), torch.randn(36, 4, 3)
+    assert bench._count_gflop(lambda: winograd.batched_product(transformed, kernels)) * 1e9 == 2 * 36 * 10 * 4 * 3
+    assert winograd.use_onednn_products is True
+
+
+def test_the_bmm_case_runs_bmm_products_and_restores_the_setting(monkeypatch: pytest.MonkeyPatch) -> None:
+    from tartanvo_ros.network import winograd
+
+    monkeypatch.setattr(winograd, "use_onednn_products", True)
+    seen = []
+    step = bench._with_bmm_products(lambda i: seen.append(winograd.use_onednn_products))
+    step(0)
+    assert seen == [False] and winograd.use_onednn_products is True
 
 
 def test_paced_compute_sleeps_to_the_period_and_times_only_the_work(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -115,9 +152,9 @@ def test_paced_compute_sleeps_to_the_period_and_times_only_the_work(monkeypatch:
     monkeypatch.setattr(pipeline, "VOSession", FakeSession)
     monkeypatch.setattr(pipeline, "recommended_torch_threads", lambda model: 1)
     start = time.perf_counter()
-    times = bench_node._pipeline_compute_times_ms([None] * 6, None, None, period_s=0.02)
+    times = bench_node._pipeline_compute_times_ms([None] * 6, None, None, period_s=0.05)
     elapsed = time.perf_counter() - start
-    assert len(times) == 5 and all(2.0 <= t < 15.0 for t in times)
-    assert elapsed >= 5 * 0.02 - 1e-3  # paced: the sleeps are there, but outside the timed work
+    assert len(times) == 5 and all(2.0 <= t < 40.0 for t in times)
+    assert elapsed >= 5 * 0.05 - 1e-3  # paced: the sleeps are there, but outside the timed work
     back_to_back = bench_node._pipeline_compute_times_ms([None] * 6, None, None)
     assert len(back_to_back) == 5 and sum(back_to_back) < 0.1 * 1e3

@@ -15,7 +15,7 @@ from golden import (
     golden_posenet_input,
 )
 
-from tartanvo_ros.network import VONet, correlation, correlation_reference
+from tartanvo_ros.network import VONet, correlation, correlation_reference, winograd
 from tartanvo_ros.network.pwcnet import warp
 
 REL_TOL = 1e-3
@@ -86,8 +86,17 @@ def golden_inputs():
     )
 
 
-@pytest.mark.parametrize("fast", [True, False], ids=["optimised-decoder", "plain-decoder"])
-def test_full_network_golden(golden_model, golden_inputs, fast):
+@pytest.mark.parametrize(
+    "fast, onednn",
+    [(True, True), (True, False), (False, False)],
+    ids=["optimised-decoder-onednn-products", "optimised-decoder-bmm-products", "plain-decoder"],
+)
+def test_full_network_golden(golden_model, golden_inputs, fast, onednn, monkeypatch):
+    """Every path we ship reproduces the golden outputs: the optimised decoder with its Winograd products through
+    oneDNN (AMD CPUs with AVX-512) or torch.bmm (elsewhere), and the plain decoder."""
+    if onednn and winograd._ONEDNN_LINEAR is None:
+        pytest.skip("this torch build has no oneDNN linear op")
+    monkeypatch.setattr(winograd, "use_onednn_products", onednn)
     golden_model.flowNet.fast = fast
     try:
         with torch.inference_mode():

@@ -161,14 +161,21 @@ def test_default_decoder_can_be_trained_through():
     assert grad is not None and torch.isfinite(grad).all() and grad.abs().sum() > 0
 
 
-def test_batched_product_equals_bmm_on_column_slices():
-    """The dense blocks multiply a column slice of the transformed map (rows strided): oneDNN's products match bmm's."""
+@pytest.mark.parametrize("layout", ["contiguous", "transform_weight"])
+def test_batched_product_equals_bmm_on_column_slices(layout: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The dense blocks multiply a column slice of the transformed map (rows strided) by kernels laid out as
+    ``transform_weight`` returns them: oneDNN's products match bmm's."""
     if winograd._ONEDNN_LINEAR is None:
         pytest.skip("this torch build has no oneDNN linear op")
+    monkeypatch.setattr(winograd, "use_onednn_products", True)
     gen = torch.Generator().manual_seed(9)
     wide = torch.randn(36, 50, 23, generator=gen)
     transformed = wide[..., 7:]  # (36, 50, 16), row stride 23
-    kernels = torch.randn(36, 16, 5, generator=gen)
+    if layout == "contiguous":
+        kernels = torch.randn(36, 16, 5, generator=gen)
+    else:
+        kernels = winograd.transform_weight(torch.randn(5, 16, 3, 3, generator=gen))
+        assert not kernels.is_contiguous() and kernels[0].t().is_contiguous()
     expected = torch.bmm(transformed.double(), kernels.double())
     actual = winograd.batched_product(transformed, kernels)
     assert actual.shape == (36, 50, 5) and actual.dtype == torch.float32
@@ -177,10 +184,27 @@ def test_batched_product_equals_bmm_on_column_slices():
     torch.testing.assert_close(winograd.batched_product(transformed.double(), kernels.double()), expected, rtol=0, atol=0)
 
 
-def test_onednn_products_are_chosen_for_amd_cpus_only(tmp_path):
-    """MKL's GEMM runs AVX2 code on AMD CPUs only: the vendor decides, and an unreadable cpuinfo means no."""
-    amd, intel = tmp_path / "amd", tmp_path / "intel"
-    amd.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\n")
-    intel.write_text("processor\t: 0\nvendor_id\t: GenuineIntel\ncpu family\t: 6\n")
-    assert winograd._amd_cpu(str(amd)) and not winograd._amd_cpu(str(intel))
-    assert not winograd._amd_cpu(str(tmp_path / "missing"))
+def test_batched_product_keeps_gradients(monkeypatch: pytest.MonkeyPatch) -> None:
+    """oneDNN's op has no autograd: with gradients wanted the products go through bmm and gradients flow."""
+    monkeypatch.setattr(winograd, "use_onednn_products", True)
+    gen = torch.Generator().manual_seed(10)
+    transformed = torch.randn(36, 7, 4, generator=gen, requires_grad=True)
+    kernels = torch.randn(36, 4, 3, generator=gen, requires_grad=True)
+    winograd.batched_product(transformed, kernels).sum().backward()
+    assert transformed.grad is not None and kernels.grad is not None
+    torch.testing.assert_close(transformed.grad, kernels.sum(dim=2).unsqueeze(1).expand(36, 7, 4))
+
+
+def test_onednn_products_are_chosen_for_amd_cpus_with_avx512_only(tmp_path):
+    """MKL's GEMM runs AVX2 code on AMD CPUs, oneDNN AVX-512: the vendor and the flags decide, and an unreadable
+    cpuinfo means no."""
+    cpus = {
+        "amd-avx512": ("AuthenticAMD", "fpu sse avx2 avx512f avx512bw", True),
+        "amd-avx2": ("AuthenticAMD", "fpu sse avx2 fma", False),
+        "intel-avx512": ("GenuineIntel", "fpu sse avx2 avx512f amx_tile", False),
+    }
+    for name, (vendor, flags, expected) in cpus.items():
+        path = tmp_path / name
+        path.write_text(f"processor\t: 0\nvendor_id\t: {vendor}\nflags\t\t: {flags}\n\nprocessor\t: 1\n")
+        assert winograd._amd_avx512_cpu(str(path)) is expected, name
+    assert not winograd._amd_avx512_cpu(str(tmp_path / "missing"))

@@ -13,8 +13,8 @@ channel runs are contiguous; transformed maps are ``(36, P, C)`` with ``P = B * 
 reading channels ``[c0, c1)`` of a densely connected block is one batched product on a column slice (no
 copy, no concatenation).
 
-The 36 products are ``batched_product``: ``torch.bmm`` (MKL), or on AMD CPUs oneDNN's matrix product, one window
-position at a time (MKL runs AVX2 code there).
+The 36 products are ``batched_product``: ``torch.bmm`` (MKL), or on AMD CPUs with AVX-512 oneDNN's matrix product,
+one window position at a time (MKL runs AVX2 code there).
 
 Only the matching network's CPU path uses this (``PWCDCNet`` with ``fast=True``, gradients off, no autocast):
 oneDNN has no Winograd kernels for these CPUs, while cuDNN picks its own on a GPU, and in bf16 the transforms'
@@ -76,8 +76,9 @@ def padded_buffer(batch: int, height: int, width: int, channels: int, like: torc
 def transform_weight(weight: torch.Tensor) -> torch.Tensor:
     """Kernels ``(K, C, 3, 3)`` as the transformed ``(36, C, K)`` matrices ``G g G^T`` (computed in float64).
 
-    The result is the transposed view of a contiguous ``(36, K, C)`` tensor: ``torch.bmm`` takes it as it is, and
-    oneDNN's product (``batched_product``) takes each ``(K, C)`` matrix without a copy."""
+    The result is the transposed view of a contiguous ``(36, K, C)`` tensor: ``torch.bmm`` takes it as MKL's
+    transposed operand (as fast as a contiguous one on session 12's AMD EPYC; not compared on Intel CPUs), and oneDNN's
+    product (``batched_product``) takes each ``(K, C)`` matrix without a copy."""
     if weight.dim() != 4 or weight.shape[2:] != (3, 3):
         raise ValueError(f"Winograd F(4x4, 3x3) needs (K, C, 3, 3) kernels, got {tuple(weight.shape)}")
     k, c = weight.shape[:2]
@@ -88,41 +89,56 @@ def transform_weight(weight: torch.Tensor) -> torch.Tensor:
 
 def _onednn_linear() -> Optional[Callable[..., torch.Tensor]]:
     """oneDNN's matrix product (``torch.ops.mkldnn._linear_pointwise``, the op torch's own compiler emits for fp32
-    linear layers on the CPU), or None where this torch build lacks it."""
+    linear layers on the CPU), or None where this torch build lacks it or it fails a tiny trial product (a private op:
+    a torch release that changes it falls back to ``torch.bmm`` instead of failing at the first frame)."""
     if not torch.backends.mkldnn.is_available():
         return None
     try:
-        return torch.ops.mkldnn._linear_pointwise  # type: ignore[no-any-return]
-    except (AttributeError, RuntimeError):
+        op = torch.ops.mkldnn._linear_pointwise
+        x, w = torch.arange(6.0).reshape(2, 3), torch.arange(12.0).reshape(4, 3)  # y = x @ w.T
+        if not torch.equal(op(x, w, None, "none", [], ""), x @ w.T):
+            return None
+    except Exception:  # noqa: BLE001 - any failure of the private op means: not usable here
         return None
+    return op  # type: ignore[no-any-return]
 
 
-def _amd_cpu(cpuinfo: str = "/proc/cpuinfo") -> bool:
-    """Whether this is an AMD x86 CPU (``vendor_id`` in ``cpuinfo``; False where that file cannot be read)."""
+def _amd_avx512_cpu(cpuinfo: str = "/proc/cpuinfo") -> bool:
+    """Whether this is an AMD x86 CPU with AVX-512 (``vendor_id`` and ``flags`` of ``cpuinfo``; False where that
+    file cannot be read)."""
     try:
         with open(cpuinfo) as fh:
-            return any(line.startswith("vendor_id") and "AuthenticAMD" in line for line in fh)
+            text = fh.read()
     except OSError:
         return False
+    flags = next((line.split() for line in text.splitlines() if line.startswith("flags")), [])
+    return "AuthenticAMD" in text and "avx512f" in flags
 
 
 _ONEDNN_LINEAR = _onednn_linear()
-use_onednn_products = _ONEDNN_LINEAR is not None and _amd_cpu()
-"""Whether ``batched_product`` runs oneDNN's matrix product instead of ``torch.bmm``: on AMD CPUs, when torch has
-the op. torch's ``bmm`` is MKL's GEMM, which runs AVX2 code on AMD CPUs (AVX-512 on Intel ones): on a 2-core AMD
-EPYC with AVX-512, oneDNN did the large products of the dense blocks 1.6-1.7x faster, and the optimised official
-network's pair ~12 % faster (README "Speed", session 12). On Intel CPUs ``bmm`` stays (not compared there). A
-module-level switch, also for tests and comparisons."""
+use_onednn_products = _ONEDNN_LINEAR is not None and _amd_avx512_cpu()
+"""Whether ``batched_product`` runs oneDNN's matrix product instead of ``torch.bmm``: on AMD CPUs with AVX-512, when
+torch has the op. torch's ``bmm`` is MKL's GEMM, which runs AVX2 code on AMD CPUs (AVX-512 on Intel ones), while
+oneDNN uses AVX-512 there: on a 2-core AMD EPYC, oneDNN did the largest product 1.7-1.8x faster, and the optimised
+official network's pair took 11-14 % less time (README "Speed", session 12). Elsewhere ``bmm`` stays: on Intel CPUs
+and AVX2-only AMD ones the two were not compared. A module-level switch, also for tests and comparisons."""
 
 
 def batched_product(transformed: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
     """The 36 products ``(36, P, C) x (36, C, K) -> (36, P, K)`` of a Winograd convolution.
 
-    ``transformed`` may be a column slice of a wider transformed map (its rows strided). fp32 CPU tensors go through
-    oneDNN's matrix product, one window position at a time (``use_onednn_products``), anything else through
-    ``torch.bmm``; the two agree to fp32 rounding (~1e-6 relative).
+    ``transformed`` may be a column slice of a wider transformed map (its rows strided). fp32 CPU tensors without
+    gradients go through oneDNN's matrix product, one window position at a time (``use_onednn_products``; it copies
+    a strided slice before each product), anything else through ``torch.bmm`` (oneDNN's op has no autograd); the two
+    agree to fp32 rounding (~1e-6 relative).
     """
-    if _ONEDNN_LINEAR is None or not use_onednn_products or transformed.device.type != "cpu" or transformed.dtype != torch.float32:
+    if (
+        _ONEDNN_LINEAR is None
+        or not use_onednn_products
+        or transformed.device.type != "cpu"
+        or transformed.dtype != torch.float32
+        or (torch.is_grad_enabled() and (transformed.requires_grad or kernels.requires_grad))
+    ):
         return torch.bmm(transformed, kernels)
     out = transformed.new_empty((transformed.shape[0], transformed.shape[1], kernels.shape[2]))
     for window in range(transformed.shape[0]):
