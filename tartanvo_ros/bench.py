@@ -535,14 +535,24 @@ def measured_conv_gflops(threads: int, repeats: int = 5) -> float:
         return _best_gflops(lambda: torch.nn.functional.conv2d(x, weight, padding=1), 2 * cin * cout * 9 * h * w, repeats)
 
 
-def machine_description() -> str:
-    cpu = platform.processor() or platform.machine()
+SIMD_FLAGS = ("avx2", "avx512f", "amx_tile")
+"""The /proc/cpuinfo flags ``machine_description`` names: they decide which kernels MKL, oneDNN and OpenCV run."""
+
+
+def machine_description(cpuinfo: str = "/proc/cpuinfo") -> str:
+    """CPU model, its SIMD flags of ``SIMD_FLAGS``, logical CPUs, the Winograd products' library, torch and Python."""
+    cpu, flags = platform.processor() or platform.machine(), []
     try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
-    except (OSError, StopIteration):
+        with open(cpuinfo) as fh:
+            lines = fh.read().splitlines()
+        cpu = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")), cpu)
+        present = next((line.split(":", 1)[1].split() for line in lines if line.startswith("flags")), [])
+        flags = [f for f in SIMD_FLAGS if f in present]
+    except OSError:
         pass
-    return f"{cpu}, {os.cpu_count()} logical CPUs, torch {torch.__version__}, Python {platform.python_version()}"
+    products = "oneDNN" if winograd.use_onednn_products else "torch.bmm"
+    return (f"{cpu} ({' '.join(flags) or 'no AVX2'}), {os.cpu_count()} logical CPUs, Winograd products: {products}, "
+            f"torch {torch.__version__}, Python {platform.python_version()}")
 
 
 def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops: float) -> str:

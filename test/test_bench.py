@@ -158,3 +158,12 @@ def test_paced_compute_sleeps_to_the_period_and_times_only_the_work(monkeypatch:
     assert elapsed >= 5 * 0.05 - 1e-3  # paced: the sleeps are there, but outside the timed work
     back_to_back = bench_node._pipeline_compute_times_ms([None] * 6, None, None)
     assert len(back_to_back) == 5 and sum(back_to_back) < 0.1 * 1e3
+
+
+def test_the_machine_line_names_the_cpu_and_its_simd_flags(tmp_path) -> None:
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse avx2 fma avx512f\n")
+    line = bench.machine_description(str(info))
+    assert line.startswith("AMD EPYC (avx2 avx512f), ") and "Winograd products: " in line
+    info.write_text("processor\t: 0\nmodel name\t: Old CPU\nflags\t\t: fpu sse\n")
+    assert bench.machine_description(str(info)).startswith("Old CPU (no AVX2), ")
