@@ -75,6 +75,7 @@ from .network.onnx_backend import OnnxEncoder, OnnxPoseNet, wants_onnxruntime
 from .network.pwcnet import FLOW_NORM
 from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads, use_recommended_opencv_threads
 from .preprocess import Intrinsics
+from .cpuinfo import cpu_info
 from .runtime import keep_freed_memory
 
 
@@ -148,13 +149,8 @@ def _count_gflop(fn: Callable[[], Any]) -> float:
     from torch.utils.flop_counter import FlopCounterMode
 
     counter = FlopCounterMode(display=False)
-    onednn = winograd.use_onednn_products
-    winograd.use_onednn_products = False
-    try:
-        with counter:
-            fn()
-    finally:
-        winograd.use_onednn_products = onednn
+    with winograd.bmm_products(), counter:
+        fn()
     return counter.get_total_flops() / 1e9
 
 
@@ -271,12 +267,8 @@ def _with_bmm_products(step: Callable[[int], Any]) -> Callable[[int], Any]:
     """``step`` with the Winograd products through ``torch.bmm`` (``official-optimised-bmm``), the module's setting
     restored after each call."""
     def bmm_step(i: int) -> Any:
-        onednn = winograd.use_onednn_products
-        winograd.use_onednn_products = False
-        try:
+        with winograd.bmm_products():
             return step(i)
-        finally:
-            winograd.use_onednn_products = onednn
 
     return bmm_step
 
@@ -476,22 +468,14 @@ def theoretical_peak_gflops(threads: int) -> float:
     """cores x clock x fp32 FLOP/cycle (AVX-512 assumed to have two FMA units). The clock is the maximum (turbo)
     frequency where cpufreq reports it, else /proc/cpuinfo's ``cpu MHz`` (on a VM: the nominal clock, which turbo
     can exceed; ``fp32_peak_gflops`` then takes the measured GEMM when that is higher)."""
-    flags, mhz = "", 2000.0
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("flags") and not flags:
-                    flags = line
-                elif line.startswith("cpu MHz"):
-                    mhz = float(line.split(":")[1])
-    except OSError:
-        pass
+    cpu = cpu_info()
+    mhz = 2000.0 if cpu.mhz is None else cpu.mhz
     try:
         with open("/sys/devices/system/cpu/cpu0/cpufreq/cpuinfo_max_freq") as fh:
             mhz = max(mhz, int(fh.read()) / 1e3)
     except (OSError, ValueError):
         pass
-    per_cycle = 64 if " avx512f" in flags else 32 if " fma" in flags else 16
+    per_cycle = 64 if "avx512f" in cpu.flags else 32 if "fma" in cpu.flags else 16
     return threads * mhz / 1e3 * per_cycle
 
 
@@ -541,17 +525,11 @@ SIMD_FLAGS = ("avx2", "avx512f", "amx_tile")
 
 def machine_description(cpuinfo: str = "/proc/cpuinfo") -> str:
     """CPU model, its SIMD flags of ``SIMD_FLAGS``, logical CPUs, the Winograd products' library, torch and Python."""
-    cpu, flags = platform.processor() or platform.machine(), []
-    try:
-        with open(cpuinfo) as fh:
-            lines = fh.read().splitlines()
-        cpu = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")), cpu)
-        present = next((line.split(":", 1)[1].split() for line in lines if line.startswith("flags")), [])
-        flags = [f for f in SIMD_FLAGS if f in present]
-    except OSError:
-        pass
+    cpu = cpu_info(cpuinfo)
+    flags = [f for f in SIMD_FLAGS if f in cpu.flags]
     products = "oneDNN" if winograd.use_onednn_products else "torch.bmm"
-    return (f"{cpu} ({' '.join(flags) or 'no AVX2'}), {os.cpu_count()} logical CPUs, Winograd products: {products}, "
+    return (f"{cpu.model or platform.processor() or platform.machine()} ({' '.join(flags) or 'no AVX2'}), "
+            f"{os.cpu_count()} logical CPUs, Winograd products: {products}, "
             f"torch {torch.__version__}, Python {platform.python_version()}")
 
 

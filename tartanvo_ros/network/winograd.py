@@ -22,9 +22,12 @@ rounding error would be too large.
 """
 from __future__ import annotations
 
-from typing import Callable, Optional, Tuple
+import contextlib
+from typing import Callable, Iterator, Optional, Tuple
 
 import torch
+
+from ..cpuinfo import cpu_info
 
 TILE = 4
 """Output tile side of F(4x4, 3x3)."""
@@ -106,13 +109,8 @@ def _onednn_linear() -> Optional[Callable[..., torch.Tensor]]:
 def _amd_avx512_cpu(cpuinfo: str = "/proc/cpuinfo") -> bool:
     """Whether this is an AMD x86 CPU with AVX-512 (``vendor_id`` and ``flags`` of ``cpuinfo``; False where that
     file cannot be read)."""
-    try:
-        with open(cpuinfo) as fh:
-            text = fh.read()
-    except OSError:
-        return False
-    flags = next((line.split() for line in text.splitlines() if line.startswith("flags")), [])
-    return "AuthenticAMD" in text and "avx512f" in flags
+    cpu = cpu_info(cpuinfo)
+    return cpu.vendor == "AuthenticAMD" and "avx512f" in cpu.flags
 
 
 _ONEDNN_LINEAR = _onednn_linear()
@@ -122,6 +120,18 @@ torch has the op. torch's ``bmm`` is MKL's GEMM, which runs AVX2 code on AMD CPU
 oneDNN uses AVX-512 there: on a 2-core AMD EPYC, oneDNN did the largest product 1.7-1.8x faster, and the optimised
 official network's pair took 11-14 % less time (README "Speed", session 12). Elsewhere ``bmm`` stays: on Intel CPUs
 and AVX2-only AMD ones the two were not compared. A module-level switch, also for tests and comparisons."""
+
+
+@contextlib.contextmanager
+def bmm_products() -> Iterator[None]:
+    """Within it, ``batched_product`` runs ``torch.bmm`` whatever ``use_onednn_products`` says; the setting is
+    restored on exit (the benchmark's ``official-optimised-bmm`` case and its FLOP count)."""
+    global use_onednn_products
+    saved, use_onednn_products = use_onednn_products, False
+    try:
+        yield
+    finally:
+        use_onednn_products = saved
 
 
 def batched_product(transformed: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
