@@ -62,7 +62,7 @@ import statistics
 import sys
 import time
 from queue import Empty
-from typing import Any, Callable, Dict, List
+from typing import Any, Callable, Dict, List, Optional
 
 import cv2
 import numpy as np
@@ -75,7 +75,7 @@ from .network.onnx_backend import OnnxEncoder, OnnxPoseNet, wants_onnxruntime
 from .network.pwcnet import FLOW_NORM
 from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads, use_recommended_opencv_threads
 from .preprocess import Intrinsics
-from .cpuinfo import cpu_info
+from .cpuinfo import cpu_info, cpu_times, steal_percent
 from .runtime import keep_freed_memory
 
 
@@ -116,6 +116,17 @@ def _time(fn: Callable[[int], Any], repeats: int, warmup: int, device: torch.dev
             torch.cuda.synchronize()
         out.append((time.perf_counter() - start) * 1e3)
     return out
+
+
+def _timed_with_steal(result: Dict[str, Any], measure: Callable[[], List[float]]) -> List[float]:
+    """``measure()``'s times; puts the host's steal time during it into ``result["host_steal_pct"]`` (None off Linux).
+
+    On a virtual machine a busy host takes CPU time from the guest; a case timed in such a spell reads slow. The
+    figure is for the whole guest, so only a benchmark with nothing else running attributes it to its cases."""
+    before = cpu_times()
+    times = measure()
+    result["host_steal_pct"] = steal_percent(before, cpu_times())
+    return times
 
 
 def init_he_normal_(module: torch.nn.Module) -> None:
@@ -325,10 +336,12 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
         for name in names:
             _receive(pipes[name], procs[name], name)  # set up and warmed up
         times: Dict[str, List[float]] = {name: [] for name in names}
+        steal_before = cpu_times()
         for i in range(1, repeats + 1):
             for name in names if i % 2 else names[::-1]:
                 pipes[name].send(i)
                 times[name].append(_receive(pipes[name], procs[name], name))
+        steal = steal_percent(steal_before, cpu_times())
         rss = {}
         for name in names:
             pipes[name].send(None)
@@ -346,7 +359,7 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
         "ms": optimised, "ms_median": statistics.median(optimised), "ms_p90": float(np.percentile(optimised, 90)),
         "fps": 1e3 / statistics.median(optimised), "peak_rss_mb": rss["official-optimised"],
         **gflop["official-optimised"], "plain_ms": plain, "plain_ms_median": statistics.median(plain),
-        "ratio": statistics.median(plain) / statistics.median(optimised),
+        "ratio": statistics.median(plain) / statistics.median(optimised), "host_steal_pct": steal,
     }
 
 
@@ -378,7 +391,7 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             if name.startswith("official-optimised"):
                 onnx = "onnxruntime (pose network only)" if name.endswith("-bf16") else "onnxruntime"
                 result["inference_backend"] = onnx if _uses_onnx(name, device) else "torch"
-            times = _time(step, repeats, warmup=1, device=device)
+            times = _timed_with_steal(result, lambda: _time(step, repeats, warmup=1, device=device))
             result["peak_rss_mb"] = _peak_rss_mb()  # before the FLOP-counting passes
             result.update(count())
         elif name.startswith("default-pipeline"):
@@ -403,10 +416,11 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             if pipelined_case:
                 # as the offline replay (each case runs in its own process)
                 result["opencv_threads"] = use_recommended_opencv_threads(model)
-                times = _time_pipelined(session, frames_np, k)
+                times = _timed_with_steal(result, lambda: _time_pipelined(session, frames_np, k))
             else:
                 session.process(frames_np[0], 0, k)
-                times = _time(lambda i: session.process(frames_np[i + 1], (i + 1) * 50_000_000, k), repeats, 1, device)
+                times = _timed_with_steal(
+                    result, lambda: _time(lambda i: session.process(frames_np[i + 1], (i + 1) * 50_000_000, k), repeats, 1, device))
         else:
             raise ValueError(f"unknown case {name!r}")
     result["ms"] = times
@@ -533,6 +547,11 @@ def machine_description(cpuinfo: str = "/proc/cpuinfo") -> str:
             f"torch {torch.__version__}, Python {platform.python_version()}")
 
 
+def _percent(value: Optional[float]) -> str:
+    """``12.3 %``, or ``unknown`` for None."""
+    return "unknown" if value is None else f"{value:.1f} %"
+
+
 def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops: float) -> str:
     """Markdown table of the cases; % columns against the fp32 peak (``fp32_peak_gflops``) and the measured GEMM.
 
@@ -544,8 +563,8 @@ def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops:
     """
     rows = [
         "| case | device | threads | ms/pair median | p90 | frames/s | GFLOP/pair executed (direct conv.) | GFLOP/s | "
-        "% fp32 peak | % GEMM | direct-conv. GFLOP / time, % fp32 peak | peak RSS MiB |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "% fp32 peak | % GEMM | direct-conv. GFLOP / time, % fp32 peak | peak RSS MiB | host steal % |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         gflop = r.get("gflop_per_pair")
@@ -563,8 +582,9 @@ def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops:
             flops = "- | - | - | - | -"
         p90 = "-" if r["ms_p90"] is None else f"{r['ms_p90']:.1f}"
         memory = f"{r['peak_rss_mb']:.0f}" + (f" (GPU {r['peak_cuda_mb']:.0f})" if "peak_cuda_mb" in r else "")
+        steal = "-" if r.get("host_steal_pct") is None else f"{r['host_steal_pct']:.1f}"
         rows.append(
-            f"| {r['case']}{f' ({backend})' if (backend := r.get('inference_backend')) else ''} | {r['device']} | {r['threads']} | {r['ms_median']:.1f} | {p90} | {r['fps']:.1f} | {flops} | {memory} |"
+            f"| {r['case']}{f' ({backend})' if (backend := r.get('inference_backend')) else ''} | {r['device']} | {r['threads']} | {r['ms_median']:.1f} | {p90} | {r['fps']:.1f} | {flops} | {memory} | {steal} |"
         )
     return "\n".join(rows)
 
@@ -654,7 +674,9 @@ def main(argv: "List[str] | None" = None) -> int:
             f"the same frames through VOSession.process in this process, paced at {node_result['rate_hz']:.0f} Hz as the "
             f"node gets them (no DDS): p50 {node_result['paced_compute_ms_p50']:.1f} ms, p99 "
             f"{node_result['paced_compute_ms_p99']:.1f} ms; the node's p50 latency is "
-            f"{node_result['latency_ms_p50'] - node_result['paced_compute_ms_p50']:.1f} ms above it"
+            f"{node_result['latency_ms_p50'] - node_result['paced_compute_ms_p50']:.1f} ms above it; host steal "
+            f"{_percent(node_result['host_steal_pct'])} during the node's stream, "
+            f"{_percent(node_result['paced_host_steal_pct'])} during the paced compute"
         )
     if args.json:
         with open(args.json, "w") as fh:

@@ -10,7 +10,9 @@ the node's threads, measured before the node starts and again after it stopped (
 uses their mean), and the node's own mean inference time (``inference_ms_mean`` of its ``/diagnostics``, last 50
 frames, paced at ``rate_hz`` beside DDS). A third reference tells the node's own cost from the compute's: the same
 frames through ``VOSession.process`` in this process once more, paced at ``rate_hz`` as the node gets them, without
-DDS (``paced_compute_ms_p50`` / ``_p99``; it adds ``frames / rate_hz`` seconds to the run).
+DDS (``paced_compute_ms_p50`` / ``_p99``; it adds ``frames / rate_hz`` seconds to the run). The host's steal time
+during the stream and during the paced reference (``host_steal_pct``, ``paced_host_steal_pct``; ``cpuinfo``) tells
+a run on a busy virtual-machine host from one on a quiet host.
 
 Isolation: an existing ``ROS_DOMAIN_ID`` is kept (else ``DOMAIN_ID``), and the node's outputs are remapped to
 ``/tartanvo_bench_<pid>/...``, so two runs on one host do not see each other's odometry.
@@ -25,6 +27,8 @@ import time
 from typing import Any, Dict, List, Optional
 
 import numpy as np
+
+from .cpuinfo import cpu_times, steal_percent
 
 DOMAIN_ID = "41"
 
@@ -116,6 +120,7 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
             info_pub.publish(info)
             executor.spin_once(timeout_sec=0.1)
         period = 1.0 / rate_hz
+        steal_before = cpu_times()
         for i, img in enumerate(gray):
             stamp_ns = 1_000_000_000 + i * int(period * 1e9)
             msg = numpy_to_image(img, "mono8", Image, stamp_ns=stamp_ns, frame_id="cam0")
@@ -129,6 +134,7 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
         end = time.perf_counter() + 3.0
         while len(latencies) < frames - 1 and time.perf_counter() < end:
             executor.spin_once(timeout_sec=0.05)
+        stream_steal = steal_percent(steal_before, cpu_times())
         rss = _peak_rss_mb(node_proc.pid)
     finally:
         node.destroy_node()
@@ -138,7 +144,9 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
         log.close()
     compute_after_ms = _pipeline_compute_ms(gray, k, model)
     compute_ms = 0.5 * (compute_before_ms + compute_after_ms)
+    steal_before = cpu_times()
     paced = _pipeline_compute_times_ms(gray, k, model, period_s=1.0 / rate_hz)[warmup:]
+    paced_steal = steal_percent(steal_before, cpu_times())
     ms = np.array(latencies[warmup:]) * 1e3
     return {
         "frames_published": frames,
@@ -155,6 +163,8 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
         "p99_over_node_inference": float(np.percentile(ms, 99)) / node_inference[-1] if len(ms) and node_inference else float("nan"),
         "paced_compute_ms_p50": float(np.percentile(paced, 50)) if paced else float("nan"),
         "paced_compute_ms_p99": float(np.percentile(paced, 99)) if paced else float("nan"),
+        "host_steal_pct": stream_steal,
+        "paced_host_steal_pct": paced_steal,
     }
 
 

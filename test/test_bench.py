@@ -56,9 +56,22 @@ def test_table_marks_throughput_rows_and_gpu_rows() -> None:
              "fps": 40.0, "peak_rss_mb": 400.0},
             {"case": "official-optimised", "device": "cuda", "threads": 2, "ms_median": 40.0, "ms_p90": 41.0, "fps": 25.0,
              "peak_rss_mb": 900.0, "peak_cuda_mb": 1200.0, "gflop_per_pair": 40.0, "gflop_direct_per_pair": 104.7}]
+    rows[1]["host_steal_pct"] = 12.34
     table = bench.format_table(rows, 269.0, 225.0).splitlines()
     assert "| 25.0 | - | 40.0 |" in table[2]
     assert "n/a (GPU)" in table[3] and "900 (GPU 1200)" in table[3]
+    assert table[0].endswith("| host steal % |") and table[2].endswith("| 400 | - |") and table[3].endswith("| 12.3 |")
+    assert all(line.count("|") == table[0].count("|") for line in table)
+
+
+def test_a_timed_case_records_the_hosts_steal_time_around_its_timing(monkeypatch: pytest.MonkeyPatch) -> None:
+    from tartanvo_ros.cpuinfo import CpuTimes
+
+    samples = iter([CpuTimes(busy=100, steal=10), CpuTimes(busy=190, steal=40)])
+    monkeypatch.setattr(bench, "cpu_times", lambda: next(samples))
+    result: dict = {}
+    assert bench._timed_with_steal(result, lambda: [1.0, 2.0]) == [1.0, 2.0]
+    assert result["host_steal_pct"] == 25.0
 
 
 @pytest.mark.parametrize("name, options", [
