@@ -14,7 +14,10 @@ ASL folder of ``frames`` images (rendering all 600 would take as long as replayi
 - ``replay_total_s``: the whole ``replay()`` call: opening, model load excluded, loop, results written;
 - ``dis_reference_ms``: the host's speed just before and just after the replay, as one DIS flow of the run's preset
   on one thread (median of ``REFERENCE_CALLS`` on the recording's first pair at 640x448). The shared VM's speed
-  drifts by up to 2x; the replay time scales with it, so a run is judged together with this number.
+  drifts by up to 2x; the replay time scales with it, so a run is judged together with this number;
+- ``host_steal_pct``: the CPU time the hypervisor took from this guest during the ``replay()`` call
+  (``tartanvo_ros.cpuinfo.steal_percent``; None where unknown). A slow spell can also come with little steal (a busy
+  neighbour on the same core or memory): the DIS reference shows both kinds.
 
 Without ``--checkpoint`` the bundled model is used if installed, else a random-weight model of the
 bundled architecture (DIS matcher, quarter-width pose network): timing does not depend on weight values.
@@ -110,6 +113,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
     import torch
 
     from tartanvo_ros.checkpoint import BUNDLED_DIS_PRESET
+    from tartanvo_ros.cpuinfo import cpu_times, steal_percent
     from tartanvo_ros.pipeline import (
         PipelineConfig,
         VOSession,
@@ -138,9 +142,10 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
         keep_freed_memory()  # as tartanvo-replay does
         session = VOSession(model, PipelineConfig(inference_backend=inference_backend))
         runner = offline_runner(PipelineMotion(session))
-        start, cpu_start = time.perf_counter(), time.process_time()
+        start, cpu_start, host_start = time.perf_counter(), time.process_time(), cpu_times()
         metrics = replay(folder, Path(tmp) / "out", runner)
         total_s, cpu_s = time.perf_counter() - start, time.process_time() - cpu_start
+        steal = steal_percent(host_start, cpu_times())
         reference_after = dis_reference_ms(pair[0], pair[1], reference_preset)
     return {
         "frames": frames,
@@ -160,6 +165,7 @@ def run(checkpoint: Optional[Path], frames: int, distinct: int, threads: int, di
         "target_s": 15.0,
         "dis_reference_preset": reference_preset,
         "dis_reference_ms": [round(reference_before, 1), round(reference_after, 1)],
+        "host_steal_pct": None if steal is None else round(steal, 1),
     }
 
 
