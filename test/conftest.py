@@ -22,3 +22,15 @@ def golden_model():
     model = VONet()
     model.load_state_dict(deterministic_state_dict())
     return model.eval()
+
+
+@pytest.fixture(scope="session")
+def golden_inputs():
+    """The reference's two test images (the second shifted by (3, 1) px) and intrinsics layer, batched."""
+    from golden import golden_image, golden_intrinsics_layer
+
+    return (
+        torch.from_numpy(golden_image(0, 0))[None],
+        torch.from_numpy(golden_image(3, 1))[None],
+        torch.from_numpy(golden_intrinsics_layer())[None],
+    )

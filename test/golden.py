@@ -11,6 +11,13 @@ import torch
 DATA = Path(__file__).resolve().parent / "data"
 LAYOUT_FILE = DATA / "tartanvo_state_dict_layout.json"
 OUTPUTS_FILE = DATA / "tartanvo_golden_outputs.npz"
+REL_TOL = 1e-3
+"""Largest ``rel_error`` of our outputs against the golden vectors (the authors' code ran them)."""
+
+
+def rel_error(actual: np.ndarray, expected: np.ndarray) -> float:
+    """Largest absolute difference over the largest magnitude of ``expected``."""
+    return float(np.abs(actual - expected).max() / np.abs(expected).max())
 
 
 def layout() -> list:

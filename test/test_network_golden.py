@@ -3,26 +3,19 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 import torch
 from golden import (
     LAYOUT_FILE,
+    REL_TOL,
     golden_corr_inputs,
-    golden_image,
-    golden_intrinsics_layer,
     golden_outputs,
     golden_posenet_input,
+    rel_error,
 )
 
 from tartanvo_ros.network import VONet, correlation, correlation_reference, winograd
 from tartanvo_ros.network.pwcnet import warp
-
-REL_TOL = 1e-3
-
-
-def rel_error(actual: np.ndarray, expected: np.ndarray) -> float:
-    return float(np.abs(actual - expected).max() / np.abs(expected).max())
 
 
 def test_state_dict_layout_matches_the_release_exactly():
@@ -75,15 +68,6 @@ def test_posenet_golden(golden_model):
     with torch.inference_mode():
         out = golden_model.flowPoseNet(torch.from_numpy(golden_posenet_input())).numpy()
     assert rel_error(out, golden_outputs()["posenet_out"]) < REL_TOL
-
-
-@pytest.fixture(scope="module")
-def golden_inputs():
-    return (
-        torch.from_numpy(golden_image(0, 0))[None],
-        torch.from_numpy(golden_image(3, 1))[None],
-        torch.from_numpy(golden_intrinsics_layer())[None],
-    )
 
 
 @pytest.mark.parametrize(
