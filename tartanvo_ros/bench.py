@@ -118,14 +118,22 @@ def _time(fn: Callable[[int], Any], repeats: int, warmup: int, device: torch.dev
     return out
 
 
-def _timed_with_steal(result: Dict[str, Any], measure: Callable[[], List[float]]) -> List[float]:
-    """``measure()``'s times; puts the host's steal time during it into ``result["host_steal_pct"]`` (None off Linux).
+def _timed_on_host(result: Dict[str, Any], measure: Callable[[], List[float]], conv_threads: int = 0) -> List[float]:
+    """``measure()``'s times. Puts the host's steal time during it into ``result["host_steal_pct"]`` (None off Linux),
+    and with ``conv_threads`` the 3x3 convolution rate (``measured_conv_gflops``) just before and just after it into
+    ``result["conv_gflops_around"]``.
 
-    On a virtual machine a busy host takes CPU time from the guest; a case timed in such a spell reads slow. The
-    figure is for the whole guest, so only a benchmark with nothing else running attributes it to its cases."""
+    On a virtual machine a busy host takes CPU time from the guest, or slows its cores without taking time (a
+    neighbour on the same core or memory): a case timed in such a spell reads slow. The steal is the whole guest's, so
+    only a benchmark with nothing else running attributes it to its cases. The convolution rate of the same minutes
+    is the peak that the case's fraction is fairest against: the peak measured before and after all the cases can
+    come from another spell."""
+    around = [measured_conv_gflops(conv_threads)] if conv_threads else []
     before = cpu_times()
     times = measure()
     result["host_steal_pct"] = steal_percent(before, cpu_times())
+    if conv_threads:
+        result["conv_gflops_around"] = around + [measured_conv_gflops(conv_threads)]
     return times
 
 
@@ -336,12 +344,16 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
         for name in names:
             _receive(pipes[name], procs[name], name)  # set up and warmed up
         times: Dict[str, List[float]] = {name: [] for name in names}
+        cpu_threads = threads or os.cpu_count() or 1
+        conv_around = [measured_conv_gflops(cpu_threads)] if device_name == "cpu" else []
         steal_before = cpu_times()
         for i in range(1, repeats + 1):
             for name in names if i % 2 else names[::-1]:
                 pipes[name].send(i)
                 times[name].append(_receive(pipes[name], procs[name], name))
         steal = steal_percent(steal_before, cpu_times())
+        if conv_around:
+            conv_around.append(measured_conv_gflops(cpu_threads))
         rss = {}
         for name in names:
             pipes[name].send(None)
@@ -360,6 +372,7 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
         "fps": 1e3 / statistics.median(optimised), "peak_rss_mb": rss["official-optimised"],
         **gflop["official-optimised"], "plain_ms": plain, "plain_ms_median": statistics.median(plain),
         "ratio": statistics.median(plain) / statistics.median(optimised), "host_steal_pct": steal,
+        **({"conv_gflops_around": conv_around} if conv_around else {}),
     }
 
 
@@ -391,7 +404,8 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             if name.startswith("official-optimised"):
                 onnx = "onnxruntime (pose network only)" if name.endswith("-bf16") else "onnxruntime"
                 result["inference_backend"] = onnx if _uses_onnx(name, device) else "torch"
-            times = _timed_with_steal(result, lambda: _time(step, repeats, warmup=1, device=device))
+            conv_threads = torch.get_num_threads() if device.type == "cpu" else 0
+            times = _timed_on_host(result, lambda: _time(step, repeats, warmup=1, device=device), conv_threads)
             result["peak_rss_mb"] = _peak_rss_mb()  # before the FLOP-counting passes
             result.update(count())
         elif name.startswith("default-pipeline"):
@@ -416,10 +430,10 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
             if pipelined_case:
                 # as the offline replay (each case runs in its own process)
                 result["opencv_threads"] = use_recommended_opencv_threads(model)
-                times = _timed_with_steal(result, lambda: _time_pipelined(session, frames_np, k))
+                times = _timed_on_host(result, lambda: _time_pipelined(session, frames_np, k))
             else:
                 session.process(frames_np[0], 0, k)
-                times = _timed_with_steal(
+                times = _timed_on_host(
                     result, lambda: _time(lambda i: session.process(frames_np[i + 1], (i + 1) * 50_000_000, k), repeats, 1, device))
         else:
             raise ValueError(f"unknown case {name!r}")
@@ -555,31 +569,37 @@ def _percent(value: Optional[float]) -> str:
 def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops: float) -> str:
     """Markdown table of the cases; % columns against the fp32 peak (``fp32_peak_gflops``) and the measured GEMM.
 
-    The rate columns use the FLOPs a case executes; the last FLOP column divides the architecture's
+    The rate columns use the FLOPs a case executes; the ``direct-conv.`` columns divide the architecture's
     direct-convolution count by the time instead: above 100 % means faster than any direct-convolution fp32
-    implementation could run on this CPU (Winograd convolutions execute fewer FLOPs). The peaks are the CPU's:
-    the % columns read n/a for a case on CUDA. ``ms/pair`` of a pipelined case is its throughput (wall time /
-    frames), so it has no p90.
+    implementation could run on this CPU (Winograd convolutions execute fewer FLOPs). The first of them is against
+    ``peak_gflops``; the second against the faster of the two convolution rates measured just before and just after
+    the case in its own process (``conv_gflops_around``): a peak of the same minutes, which the host's drift between
+    the cases does not skew. The peaks are the CPU's: the % columns read n/a for a case on CUDA. ``ms/pair`` of a
+    pipelined case is its throughput (wall time / frames), so it has no p90. ``host steal %``: the CPU time the
+    hypervisor took from this guest while the case was timed (``cpuinfo.steal_percent``; - where unknown).
     """
     rows = [
         "| case | device | threads | ms/pair median | p90 | frames/s | GFLOP/pair executed (direct conv.) | GFLOP/s | "
-        "% fp32 peak | % GEMM | direct-conv. GFLOP / time, % fp32 peak | peak RSS MiB | host steal % |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "% fp32 peak | % GEMM | direct-conv. GFLOP / time, % fp32 peak | the same, % of the conv. rate around the case | "
+        "peak RSS MiB | host steal % |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         gflop = r.get("gflop_per_pair")
         direct = r.get("gflop_direct_per_pair", gflop)
         seconds = r["ms_median"] / 1e3
         if gflop and r["case"].endswith("-bf16"):
-            flops = f"{gflop:.1f} ({direct:.1f}) | {gflop / seconds:.0f} | n/a (bf16) | n/a (bf16) | n/a (bf16)"
+            flops = f"{gflop:.1f} ({direct:.1f}) | {gflop / seconds:.0f} | n/a (bf16) | n/a (bf16) | n/a (bf16) | n/a (bf16)"
         elif gflop and str(r["device"]).startswith("cuda"):
-            flops = f"{gflop:.1f} ({direct:.1f}) | {gflop / seconds:.0f} | n/a (GPU) | n/a (GPU) | n/a (GPU)"
+            flops = f"{gflop:.1f} ({direct:.1f}) | {gflop / seconds:.0f} | n/a (GPU) | n/a (GPU) | n/a (GPU) | n/a (GPU)"
         elif gflop:
             rate = gflop / seconds
+            around = r.get("conv_gflops_around")
+            local = f"{100 * direct / seconds / max(around):.0f} (of {max(around):.0f})" if around else "-"
             flops = (f"{gflop:.1f} ({direct:.1f}) | {rate:.0f} | {100 * rate / peak_gflops:.0f} | {100 * rate / gemm_gflops:.0f} | "
-                     f"{100 * direct / seconds / peak_gflops:.0f}")
+                     f"{100 * direct / seconds / peak_gflops:.0f} | {local}")
         else:
-            flops = "- | - | - | - | -"
+            flops = "- | - | - | - | - | -"
         p90 = "-" if r["ms_p90"] is None else f"{r['ms_p90']:.1f}"
         memory = f"{r['peak_rss_mb']:.0f}" + (f" (GPU {r['peak_cuda_mb']:.0f})" if "peak_cuda_mb" in r else "")
         steal = "-" if r.get("host_steal_pct") is None else f"{r['host_steal_pct']:.1f}"

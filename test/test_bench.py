@@ -30,6 +30,7 @@ def test_lockstep_times_both_sides_in_turn_and_returns_a_table_row() -> None:
     # Winograd convolutions execute about a third of the architecture's direct-convolution arithmetic.
     assert row["gflop_direct_per_pair"] > 100 and 20 < row["gflop_per_pair"] < 0.5 * row["gflop_direct_per_pair"]
     assert row["peak_rss_mb"] > 0
+    assert len(row["conv_gflops_around"]) == 2 and min(row["conv_gflops_around"]) > 0  # the peak of the same minutes
 
 
 def test_the_peak_is_the_larger_of_the_theoretical_and_the_measured_rates() -> None:
@@ -57,21 +58,34 @@ def test_table_marks_throughput_rows_and_gpu_rows() -> None:
             {"case": "official-optimised", "device": "cuda", "threads": 2, "ms_median": 40.0, "ms_p90": 41.0, "fps": 25.0,
              "peak_rss_mb": 900.0, "peak_cuda_mb": 1200.0, "gflop_per_pair": 40.0, "gflop_direct_per_pair": 104.7}]
     rows[1]["host_steal_pct"] = 12.34
+    # 104.7 GFLOP of direct-convolution arithmetic in 0.5 s: 209.4 GFLOP/s, 78 % of 269, 60 % of the faster rate around it
+    rows.append({"case": "official-optimised", "device": "cpu", "threads": 2, "ms_median": 500.0, "ms_p90": 510.0,
+                 "fps": 2.0, "peak_rss_mb": 1000.0, "gflop_per_pair": 40.0, "gflop_direct_per_pair": 104.7,
+                 "conv_gflops_around": [300.0, 349.0], "host_steal_pct": 0.0})
     table = bench.format_table(rows, 269.0, 225.0).splitlines()
     assert "| 25.0 | - | 40.0 |" in table[2]
     assert "n/a (GPU)" in table[3] and "900 (GPU 1200)" in table[3]
     assert table[0].endswith("| host steal % |") and table[2].endswith("| 400 | - |") and table[3].endswith("| 12.3 |")
+    assert table[4].endswith("| 78 | 60 (of 349) | 1000 | 0.0 |")
     assert all(line.count("|") == table[0].count("|") for line in table)
 
 
-def test_a_timed_case_records_the_hosts_steal_time_around_its_timing(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_timed_case_records_the_hosts_steal_and_convolution_rate_around_its_timing(monkeypatch: pytest.MonkeyPatch) -> None:
     from tartanvo_ros.cpuinfo import CpuTimes
 
+    events: list = []
     samples = iter([CpuTimes(busy=100, steal=10), CpuTimes(busy=190, steal=40)])
+    rates = iter([300.0, 320.0])
     monkeypatch.setattr(bench, "cpu_times", lambda: next(samples))
+    monkeypatch.setattr(bench, "measured_conv_gflops", lambda threads: events.append(("conv", threads)) or next(rates))
     result: dict = {}
-    assert bench._timed_with_steal(result, lambda: [1.0, 2.0]) == [1.0, 2.0]
-    assert result["host_steal_pct"] == 25.0
+    assert bench._timed_on_host(result, lambda: events.append("case") or [1.0, 2.0], conv_threads=2) == [1.0, 2.0]
+    assert events == [("conv", 2), "case", ("conv", 2)]  # just before and just after the timing
+    assert result["host_steal_pct"] == 25.0 and result["conv_gflops_around"] == [300.0, 320.0]
+    samples = iter([CpuTimes(busy=100, steal=10), CpuTimes(busy=190, steal=40)])
+    plain: dict = {}
+    bench._timed_on_host(plain, lambda: [1.0])  # no convolution threads (a GPU case, the default pipeline): no rates
+    assert "conv_gflops_around" not in plain and plain["host_steal_pct"] == 25.0
 
 
 @pytest.mark.parametrize("name, options", [
