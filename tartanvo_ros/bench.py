@@ -33,7 +33,8 @@ its peak RSS is its own. Cases:
   suffix (``default-pipeline-balanced``, ``default-pipeline-pipelined-balanced``) with the ``balanced`` DIS preset
   instead of the bundled model's ``balanced-lean`` (more accurate, ~1.7x the DIS time).
 
-Peak RSS is read right after the timed pairs (the FLOP-counting passes and bf16's fp32 comparison run after it).
+Peak RSS is read right after the timed pairs (the FLOP-counting passes, bf16's fp32 comparison and the second
+convolution-rate measurement run after it).
 
 ``--threads 0`` (default) uses the threads the node would: all cores for the published architecture,
 ``recommended_torch_threads`` (1 torch thread) for the DIS-based default pipeline.
@@ -45,9 +46,12 @@ against the largest of the theoretical peak of this CPU (cores x clock x fp32 FL
 rate a large fp32 matrix product reaches here and the rate of a compute-bound 3x3 convolution (both measured before
 and after the cases; torch's GEMM is MKL's, which runs AVX2 code on AMD CPUs, the convolution oneDNN's), and against
 the GEMM rate alone. Rates use
-the FLOPs a case executes (counted as it runs); a last column divides the architecture's direct-convolution
+the FLOPs a case executes (counted as it runs); two columns divide the architecture's direct-convolution
 FLOPs by the time, which is what an fp32 limit of the published architecture refers to (Winograd
-convolutions execute fewer).
+convolutions execute fewer): against that run-wide peak, and against the convolution rate measured in the case's
+own process when it started and right after its timing (``conv_gflops_around``; for ``official-lockstep`` the parent
+measures it just before and after the interleaved pairs), a peak of the same minutes. The last column is the
+host's steal time while the case was timed (``cpuinfo.steal_percent``).
 """
 from __future__ import annotations
 
@@ -118,22 +122,26 @@ def _time(fn: Callable[[int], Any], repeats: int, warmup: int, device: torch.dev
     return out
 
 
-def _timed_on_host(result: Dict[str, Any], measure: Callable[[], List[float]], conv_threads: int = 0) -> List[float]:
-    """``measure()``'s times. Puts the host's steal time during it into ``result["host_steal_pct"]`` (None off Linux),
-    and with ``conv_threads`` the 3x3 convolution rate (``measured_conv_gflops``) just before and just after it into
-    ``result["conv_gflops_around"]``.
+def _timed_on_host(
+    result: Dict[str, Any], measure: Callable[[], List[float]], conv_before: Optional[float] = None, conv_threads: int = 0
+) -> List[float]:
+    """``measure()``'s times. Puts into ``result`` the host's steal time during it (``host_steal_pct``, None off
+    Linux) and this process's peak RSS right after it (``peak_rss_mb``); with ``conv_before`` (a
+    ``measured_conv_gflops(conv_threads)`` taken when the case's process started) also that rate and the same
+    measured right after the timing (``conv_gflops_around``).
 
     On a virtual machine a busy host takes CPU time from the guest, or slows its cores without taking time (a
     neighbour on the same core or memory): a case timed in such a spell reads slow. The steal is the whole guest's, so
     only a benchmark with nothing else running attributes it to its cases. The convolution rate of the same minutes
-    is the peak that the case's fraction is fairest against: the peak measured before and after all the cases can
-    come from another spell."""
-    around = [measured_conv_gflops(conv_threads)] if conv_threads else []
+    is the peak that the case's fraction is fairest against: the run-wide peak, measured before and after all the
+    cases, can come from another spell. The peak RSS is read before the second convolution, whose buffers would
+    otherwise count."""
     before = cpu_times()
     times = measure()
     result["host_steal_pct"] = steal_percent(before, cpu_times())
-    if conv_threads:
-        result["conv_gflops_around"] = around + [measured_conv_gflops(conv_threads)]
+    result["peak_rss_mb"] = _peak_rss_mb()
+    if conv_before is not None:
+        result["conv_gflops_around"] = [conv_before, measured_conv_gflops(conv_threads)]
     return times
 
 
@@ -345,7 +353,7 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
             _receive(pipes[name], procs[name], name)  # set up and warmed up
         times: Dict[str, List[float]] = {name: [] for name in names}
         cpu_threads = threads or os.cpu_count() or 1
-        conv_around = [measured_conv_gflops(cpu_threads)] if device_name == "cpu" else []
+        conv_around = [measured_conv_gflops(cpu_threads)] if resolve_device(device_name).type == "cpu" else []
         steal_before = cpu_times()
         for i in range(1, repeats + 1):
             for name in names if i % 2 else names[::-1]:
@@ -398,16 +406,19 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
     _setup_process(name, threads)
     device = resolve_device(device_name)
     result: Dict[str, Any] = {"case": name, "device": device_name, "threads": torch.get_num_threads()}
+    published = name.startswith("official") or name in ("matching-only", "pose-only", "pose-only-onnxruntime")
+    # The convolution rate of the same minutes, for the fraction of the peak: measured first, while this process is
+    # small (its buffers then stay below the case's own peak RSS), and again right after the timing.
+    conv_threads = torch.get_num_threads() if published and device.type == "cpu" else 0
+    conv_before = measured_conv_gflops(conv_threads) if conv_threads else None
     with torch.inference_mode():
-        if name.startswith("official") or name in ("matching-only", "pose-only", "pose-only-onnxruntime"):
+        if published:
             step, count = _official_step(name, repeats, device)
             if name.startswith("official-optimised"):
                 onnx = "onnxruntime (pose network only)" if name.endswith("-bf16") else "onnxruntime"
                 result["inference_backend"] = onnx if _uses_onnx(name, device) else "torch"
-            conv_threads = torch.get_num_threads() if device.type == "cpu" else 0
-            times = _timed_on_host(result, lambda: _time(step, repeats, warmup=1, device=device), conv_threads)
-            result["peak_rss_mb"] = _peak_rss_mb()  # before the FLOP-counting passes
-            result.update(count())
+            times = _timed_on_host(result, lambda: _time(step, repeats, warmup=1, device=device), conv_before, conv_threads)
+            result.update(count())  # after the peak RSS was read: its passes would raise it
         elif name.startswith("default-pipeline"):
             options = default_pipeline_options(name)
             path = default_checkpoint_path()
@@ -443,7 +454,6 @@ def run_case(name: str, repeats: int, device_name: str, threads: int) -> Dict[st
     else:
         result["ms_median"], result["ms_p90"] = statistics.median(times), float(np.percentile(times, 90))
     result["fps"] = 1e3 / result["ms_median"]
-    result.setdefault("peak_rss_mb", _peak_rss_mb())
     if device.type == "cuda":
         result["peak_cuda_mb"] = torch.cuda.max_memory_allocated(device) / 2**20
     return result
@@ -572,9 +582,10 @@ def format_table(results: List[Dict[str, Any]], peak_gflops: float, gemm_gflops:
     The rate columns use the FLOPs a case executes; the ``direct-conv.`` columns divide the architecture's
     direct-convolution count by the time instead: above 100 % means faster than any direct-convolution fp32
     implementation could run on this CPU (Winograd convolutions execute fewer FLOPs). The first of them is against
-    ``peak_gflops``; the second against the faster of the two convolution rates measured just before and just after
-    the case in its own process (``conv_gflops_around``): a peak of the same minutes, which the host's drift between
-    the cases does not skew. The peaks are the CPU's: the % columns read n/a for a case on CUDA. ``ms/pair`` of a
+    ``peak_gflops``; the second against the faster of the two convolution rates measured around the case
+    (``conv_gflops_around``: when its process started and right after its timing; for the lock-step pair, by the
+    parent around the interleaved pairs): a peak of the same minutes, which the host's drift between the cases does
+    not skew. The peaks are the CPU's: the % columns read n/a for a case on CUDA. ``ms/pair`` of a
     pipelined case is its throughput (wall time / frames), so it has no p90. ``host steal %``: the CPU time the
     hypervisor took from this guest while the case was timed (``cpuinfo.steal_percent``; - where unknown).
     """

@@ -70,22 +70,45 @@ def test_table_marks_throughput_rows_and_gpu_rows() -> None:
     assert all(line.count("|") == table[0].count("|") for line in table)
 
 
-def test_a_timed_case_records_the_hosts_steal_and_convolution_rate_around_its_timing(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_timed_case_records_the_hosts_steal_its_peak_rss_and_the_convolution_rate_after_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     from tartanvo_ros.cpuinfo import CpuTimes
 
     events: list = []
     samples = iter([CpuTimes(busy=100, steal=10), CpuTimes(busy=190, steal=40)])
-    rates = iter([300.0, 320.0])
     monkeypatch.setattr(bench, "cpu_times", lambda: next(samples))
-    monkeypatch.setattr(bench, "measured_conv_gflops", lambda threads: events.append(("conv", threads)) or next(rates))
+    monkeypatch.setattr(bench, "measured_conv_gflops", lambda threads: events.append(("conv", threads)) or 320.0)
+    monkeypatch.setattr(bench, "_peak_rss_mb", lambda: events.append("rss") or 500.0)
     result: dict = {}
-    assert bench._timed_on_host(result, lambda: events.append("case") or [1.0, 2.0], conv_threads=2) == [1.0, 2.0]
-    assert events == [("conv", 2), "case", ("conv", 2)]  # just before and just after the timing
-    assert result["host_steal_pct"] == 25.0 and result["conv_gflops_around"] == [300.0, 320.0]
+    times = bench._timed_on_host(result, lambda: events.append("case") or [1.0, 2.0], conv_before=300.0, conv_threads=2)
+    assert times == [1.0, 2.0]
+    assert events == ["case", "rss", ("conv", 2)]  # the peak RSS before the second convolution's buffers
+    assert result == {"host_steal_pct": 25.0, "peak_rss_mb": 500.0, "conv_gflops_around": [300.0, 320.0]}
     samples = iter([CpuTimes(busy=100, steal=10), CpuTimes(busy=190, steal=40)])
     plain: dict = {}
-    bench._timed_on_host(plain, lambda: [1.0])  # no convolution threads (a GPU case, the default pipeline): no rates
+    bench._timed_on_host(plain, lambda: [1.0])  # no rate before (a GPU case, the default pipeline): none after
     assert "conv_gflops_around" not in plain and plain["host_steal_pct"] == 25.0
+
+
+def test_a_cpu_case_of_the_published_network_measures_the_convolution_rate_first_and_last(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """In its own process the rate is taken before the model exists (its buffers stay below the case's peak RSS)."""
+    events: list = []
+    monkeypatch.setattr(bench, "measured_conv_gflops", lambda threads: events.append("conv") or 300.0 + len(events))
+    real_step = bench._official_step
+
+    def step_spy(*args: object) -> object:
+        events.append("model")
+        return real_step(*args)
+
+    monkeypatch.setattr(bench, "_official_step", step_spy)
+    monkeypatch.setattr(bench, "_setup_process", lambda *a: None)  # keep this process's thread and allocator settings
+    row = bench.run_case("pose-only", 2, "cpu", 1)
+    assert events[:2] == ["conv", "model"] and events[-1] == "conv" and events.count("conv") == 2
+    assert row["conv_gflops_around"] == [301.0, 303.0] and row["peak_rss_mb"] > 0
+    assert "conv_gflops_around" not in bench.run_case("default-pipeline", 2, "cpu", 1)
 
 
 @pytest.mark.parametrize("name, options", [

@@ -48,6 +48,8 @@ def test_the_streaming_forward_pass_does_not_synchronise_with_the_host(golden_mo
         torch.cuda.set_sync_debug_mode("error")
         try:
             flow, pose = model.forward_features(pyramid1, model.encode(im2), layer)
+            with pytest.raises(RuntimeError):  # the mode is armed: a host read of the result is refused
+                flow.sum().item()
         finally:
             torch.cuda.set_sync_debug_mode("default")
     assert flow.shape == (1, 2, 112, 160) and pose.shape == (1, 6)

@@ -2,9 +2,11 @@
 
 No GPU is lent here, so PyTorch's ``meta`` device stands in for CUDA: like CUDA it refuses an operand on the CPU
 ("Tensor on device cpu is not on the expected device meta"), ``.cpu()``/``.numpy()`` (no data to copy) and
-``.item()``. A constant created on the CPU inside a forward pass, or a host round trip, fails these tests as it
-would fail (or stall) on a GPU. What runs is the path a GPU gets: the optimised decoder without the CPU-only Winograd
-convolutions, and the plain port when gradients are on.
+``.item()``. A constant created on the CPU and mixed into the arithmetic, or a host round trip, fails these tests as
+it would fail (or stall) on a GPU. Not caught: a host tensor moved to the device explicitly (``.to(device)``, a
+blocking copy on a GPU; ``test_cuda.py`` runs under CUDA's sync-debug mode where a GPU is lent). What runs is the path
+a GPU gets: the optimised decoder without the CPU-only Winograd convolutions, and the plain port when gradients are
+on.
 """
 from __future__ import annotations
 
