@@ -341,6 +341,9 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
     setting), timed pair by pair in turn, the order reversed every other pair, one running while the other waits:
     a drift of the machine's speed then slows both alike."""
     ctx = mp.get_context("spawn")
+    device = resolve_device(device_name)
+    cpu_threads = threads or os.cpu_count() or 1
+    conv_threads = cpu_threads if device.type == "cpu" else 0
     names = ("official-plain", "official-optimised")
     pipes, procs, gflop = {}, {}, {}
     for name in names:
@@ -352,16 +355,17 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
         for name in names:
             _receive(pipes[name], procs[name], name)  # set up and warmed up
         times: Dict[str, List[float]] = {name: [] for name in names}
-        cpu_threads = threads or os.cpu_count() or 1
-        conv_around = [measured_conv_gflops(cpu_threads)] if resolve_device(device_name).type == "cpu" else []
-        steal_before = cpu_times()
-        for i in range(1, repeats + 1):
-            for name in names if i % 2 else names[::-1]:
-                pipes[name].send(i)
-                times[name].append(_receive(pipes[name], procs[name], name))
-        steal = steal_percent(steal_before, cpu_times())
-        if conv_around:
-            conv_around.append(measured_conv_gflops(cpu_threads))
+
+        def interleaved() -> List[float]:
+            for i in range(1, repeats + 1):
+                for name in names if i % 2 else names[::-1]:
+                    pipes[name].send(i)
+                    times[name].append(_receive(pipes[name], procs[name], name))
+            return times["official-optimised"]
+
+        # The steal and the convolution rates around the pairs, measured here (this process's peak RSS is not the case's).
+        host: Dict[str, Any] = {}
+        _timed_on_host(host, interleaved, measured_conv_gflops(conv_threads) if conv_threads else None, conv_threads)
         rss = {}
         for name in names:
             pipes[name].send(None)
@@ -374,13 +378,13 @@ def run_lockstep(repeats: int, device_name: str, threads: int) -> Dict[str, Any]
     plain, optimised = times["official-plain"], times["official-optimised"]
     return {
         "case": "official-lockstep", "device": device_name,
-        "inference_backend": "onnxruntime" if _uses_onnx("official-optimised", resolve_device(device_name)) else "torch",
-        "threads": threads or os.cpu_count() or 1,
+        "inference_backend": "onnxruntime" if _uses_onnx("official-optimised", device) else "torch",
+        "threads": cpu_threads,
         "ms": optimised, "ms_median": statistics.median(optimised), "ms_p90": float(np.percentile(optimised, 90)),
         "fps": 1e3 / statistics.median(optimised), "peak_rss_mb": rss["official-optimised"],
         **gflop["official-optimised"], "plain_ms": plain, "plain_ms_median": statistics.median(plain),
-        "ratio": statistics.median(plain) / statistics.median(optimised), "host_steal_pct": steal,
-        **({"conv_gflops_around": conv_around} if conv_around else {}),
+        "ratio": statistics.median(plain) / statistics.median(optimised),
+        **{key: host[key] for key in ("host_steal_pct", "conv_gflops_around") if key in host},
     }
 
 
