@@ -118,7 +118,7 @@ use_onednn_products = _ONEDNN_LINEAR is not None and _amd_avx512_cpu()
 """Whether ``batched_product`` runs oneDNN's matrix product instead of ``torch.bmm``: on AMD CPUs with AVX-512, when
 torch has the op. torch's ``bmm`` is MKL's GEMM, which runs AVX2 code on AMD CPUs (AVX-512 on Intel ones), while
 oneDNN uses AVX-512 there: on a 2-core AMD EPYC, oneDNN did the largest product 1.7-1.8x faster, and the optimised
-official network's pair took 11-14 % less time (README "Speed", session 12). Elsewhere ``bmm`` stays: on Intel CPUs
+official network's pair took 11-14 % less time (docs/speed_history.md, session 12). Elsewhere ``bmm`` stays: on Intel CPUs
 and AVX2-only AMD ones the two were not compared. A module-level switch, also for tests and comparisons."""
 
 
