@@ -109,6 +109,19 @@ def test_bag_without_images(recordings, tmp_path, capsys):
            "no image topic found", "/tartanvo/odom (nav_msgs/msg/Odometry")
 
 
+def test_score_names_the_candidates_when_a_bag_has_several_pose_topics(recordings, tmp_path, capsys):
+    spec = small_euroc_spec()
+    replay(recordings["mcap"], tmp_path / "run", offline_runner(camera_oracle(spec)),
+           gt=GroundTruthOptions(offset=EUROC_T_BS_CAM0))
+    bag, gt = tmp_path / "run" / "bag", tmp_path / "run" / "groundtruth_tum.txt"
+    line = _fails(["score", str(bag), "--gt", str(gt), "--out", str(tmp_path / "o")], TopicError.EXIT_CODE, capsys,
+                  "3 topics could be the estimate", "/tartanvo/odom (nav_msgs/msg/Odometry", "/tartanvo/odom_aligned",
+                  "/groundtruth/odom", "--est-topic")
+    assert "no estimate topic found" not in line
+    assert not (tmp_path / "o").exists()
+    assert main(["score", str(bag), "--gt", str(gt), "--est-topic", "/tartanvo/odom", "--out", str(tmp_path / "o")]) == 0
+
+
 def test_ground_truth_without_time_overlap(recordings, random_checkpoint, tmp_path, capsys):
     spec = small_euroc_spec()
     replay(recordings["mcap"], tmp_path / "run", offline_runner(camera_oracle(spec)),

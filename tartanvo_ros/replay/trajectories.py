@@ -131,15 +131,28 @@ def series_from_bag_topic(bag: BagRecording, topic: str, msgtype: str) -> PoseSe
 
 
 def bag_trajectory_topic(bag: BagRecording, override: Optional[str], candidates: Sequence[str], what: str) -> tuple[str, str]:
-    """``(topic, msgtype)`` of the trajectory topic for ``what`` (override, candidate, or the only pose topic)."""
+    """``(topic, msgtype)`` of the trajectory topic for ``what`` (override, candidate, or the only pose topic).
+
+    Raises ``TopicError`` naming the candidates when several pose topics leave the choice open, and listing the
+    bag's topics when there is none."""
     topics = bag.topics()
     found = pick_topic(topics, override, candidates, TRAJECTORY_TYPES, what)
-    if found is None:
+    if found is not None:
+        return found.name, found.msgtype
+    typed = [t for t in topics if t.msgtype in TRAJECTORY_TYPES]
+    if typed:
         raise TopicError(
-            f"{bag.path}: no {what} topic found (need one of {list(TRAJECTORY_TYPES)}); "
-            f"topics: {format_topics(topics)}; pass the topic explicitly"
+            f"{bag.path}: {len(typed)} topics could be the {what} ({format_topics(typed)}); "
+            f"pass the topic explicitly ({_TOPIC_OPTION.get(what, 'the topic option')})"
         )
-    return found.name, found.msgtype
+    raise TopicError(
+        f"{bag.path}: no {what} topic found (need one of {list(TRAJECTORY_TYPES)}); "
+        f"topics: {format_topics(topics)}; pass the topic explicitly"
+    )
+
+
+_TOPIC_OPTION = {"estimate": "--est-topic", "ground truth": "--gt-topic"}
+"""The ``tartanvo-replay`` option that names the topic of each trajectory, for the error messages."""
 
 
 def _count_columns(path: Path) -> int:
