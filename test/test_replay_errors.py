@@ -122,6 +122,21 @@ def test_score_names_the_candidates_when_a_bag_has_several_pose_topics(recording
     assert main(["score", str(bag), "--gt", str(gt), "--est-topic", "/tartanvo/odom", "--out", str(tmp_path / "o")]) == 0
 
 
+def test_ground_truth_of_a_body_frame_without_an_offset_is_warned_about(recordings, random_checkpoint, tmp_path, capsys):
+    """The Vicon poses are the MAV body's: without --gt-offset they are scored as camera poses, with one warning line
+    (and a note in the summary); with the offset, no warning."""
+    args = [str(recordings["mcap"]), "--checkpoint", str(random_checkpoint), "--max-frames", "8", "--threads", "1",
+            "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "o")]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and warnings[0].startswith("tartanvo-replay: warning: "), warnings
+    assert "frame 'vicon/firefly_sbx/firefly_sbx'" in warnings[0] and "--gt-offset" in warnings[0]
+    assert "taken as camera poses: no --gt-offset" in (tmp_path / "o" / "summary.md").read_text()
+    assert main([*args, "--gt-offset", *OFFSET, "--out", str(tmp_path / "o2")]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert "taken as camera poses" not in (tmp_path / "o2" / "summary.md").read_text()
+
+
 def test_ground_truth_without_time_overlap(recordings, random_checkpoint, tmp_path, capsys):
     spec = small_euroc_spec()
     replay(recordings["mcap"], tmp_path / "run", offline_runner(camera_oracle(spec)),
@@ -602,7 +617,7 @@ def test_a_device_this_machine_lacks_is_a_usage_error(recordings, random_checkpo
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     code = main([str(recordings["mcap"]), "--out", str(tmp_path / "o"), "--checkpoint", str(random_checkpoint),
-                 "--device", "cuda", "--quiet"])
+                 "--gt-offset", *OFFSET, "--device", "cuda", "--quiet"])
     assert code == 2
     assert capsys.readouterr().err.strip().startswith("tartanvo-replay: error: device 'cuda' requested but torch")
     assert not (tmp_path / "o").exists()

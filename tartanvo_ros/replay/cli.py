@@ -16,6 +16,7 @@ import argparse
 import math
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Optional
@@ -29,7 +30,7 @@ from tartanvo_ros.network.onnx_backend import BACKENDS
 from tartanvo_ros.pipeline import MOTION_SOURCES, PRECISIONS, PipelineConfig
 from tartanvo_ros.evaluation.report import MIN_POSES, Result
 from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
-from tartanvo_ros.replay.errors import NoOverlapError, OutputError, ReplayError
+from tartanvo_ros.replay.errors import NoOverlapError, OutputError, ReplayError, ReplayWarning
 from tartanvo_ros.replay.harness import (
     GroundTruthOptions,
     Runner,
@@ -375,7 +376,21 @@ def _one_line(exc: BaseException) -> str:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point; returns the exit code (0 success, the error class's code otherwise)."""
-    args_list = list(sys.argv[1:] if argv is None else argv)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", ReplayWarning)
+        shown = warnings.showwarning
+
+        def show(message: Any, category: Any, *args: Any, **kwargs: Any) -> None:
+            if issubclass(category, ReplayWarning):  # the harness's own: one line, as the errors
+                sys.stderr.write(f"{PROG}: warning: {_one_line(message)}\n")
+            else:
+                shown(message, category, *args, **kwargs)
+
+        warnings.showwarning = show
+        return _main(list(sys.argv[1:] if argv is None else argv))
+
+
+def _main(args_list: list[str]) -> int:
     try:
         if args_list[:1] == ["score"]:
             return run_score(score_parser().parse_args(args_list[1:]))

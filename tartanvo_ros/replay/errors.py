@@ -78,3 +78,12 @@ class NoFramesError(ReplayError):
     """The recording yielded no usable image frame (all missing, undecodable or filtered out)."""
 
     EXIT_CODE = 11
+
+
+class ReplayWarning(UserWarning):
+    """A result the harness computes but that is probably not what the user meant; the CLI prints it as a
+    ``tartanvo-replay: warning:`` line."""
+
+
+class GroundTruthFrameWarning(ReplayWarning):
+    """The ground truth's messages name a body frame, not a camera frame, and no ``--gt-offset`` was given."""

@@ -1,6 +1,7 @@
 """Replay one recording: find its topics and ground truth, run the pipeline (offline or live), score, write results."""
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,6 +16,7 @@ from tartanvo_ros.evaluation.report import summary_markdown
 from tartanvo_ros.replay.errors import (
     DegenerateTrajectoryError,
     GroundTruthError,
+    GroundTruthFrameWarning,
     NoFramesError,
     TopicError,
     TrajectoryFileError,
@@ -220,6 +222,12 @@ def open_inputs(path: Path, choice: TopicChoice, gt: GroundTruthOptions) -> Inpu
     details["ground truth"] = series.source if series is not None else "none"
     if series is not None and series.position_only:
         details["ground truth"] += " (positions only: translation metrics only)"
+    if series is not None and gt.offset is None and series.is_body_frame:
+        details["ground truth"] += f" (poses of frame '{series.child_frame_id}' taken as camera poses: no --gt-offset)"
+        warnings.warn(GroundTruthFrameWarning(
+            f"{series.source} holds poses of frame '{series.child_frame_id}', not of the camera, and no --gt-offset "
+            "gives the camera's pose in it (T_B_C): the ATE absorbs the rotation between the two, the RPE does not"
+        ), stacklevel=2)
     return Inputs(recording, frames, count, series, details)
 
 
