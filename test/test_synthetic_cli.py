@@ -58,3 +58,40 @@ def test_benchmark_and_flow_picture() -> None:
     valid[0, 0] = False
     pic = flow_to_bgr(flow, valid, 1.0)
     assert pic.shape == (4, 4, 3) and pic[0, 0].sum() == 0 and pic[1, 1].sum() > 0
+
+
+def _camera_motion_direction(T_a: np.ndarray, T_b: np.ndarray) -> np.ndarray:
+    """Unit direction of the camera's displacement from pose ``T_a`` to ``T_b``, in the frame of ``T_a``."""
+    d = T_a[:3, :3].T @ (T_b[:3, 3] - T_a[:3, 3])
+    return d / np.linalg.norm(d)
+
+
+def test_bag_subcommands_print_the_ground_truth_offset_that_makes_it_camera_poses(tmp_path: Path, capsys) -> None:
+    """The printed ``--gt-offset`` turns the bag's ground truth (body / T265 frame) into the camera's poses: exactly
+    for the Vicon body, up to the T265-like reference's noise and drift for RealSense; the identity does not."""
+    from tartanvo_ros.replay.harness import GroundTruthOptions, load_ground_truth
+    from tartanvo_ros.replay.trajectories import parse_offset
+    from tartanvo_ros.synthetic.bags import euroc_spec, realsense_spec
+    from tartanvo_ros.synthetic.sequence import Sequence
+
+    for profile, make in (("euroc", euroc_spec), ("realsense", realsense_spec)):
+        bag = tmp_path / profile
+        assert main(["rosbag2", "--out", str(bag), "--profile", profile, "--frames", "12", "--scale", "0.25",
+                     "--seed", "5"]) == 0
+        hint = [line for line in capsys.readouterr().out.splitlines() if line.startswith("replay: ")]
+        assert len(hint) == 1 and f"tartanvo-replay {bag} --out RESULTS --gt-offset " in hint[0], hint
+        offset = parse_offset([float(v) for v in hint[0].split("--gt-offset ")[1].split()])
+        seq = Sequence(make(n_frames=12, seed=5))  # the trajectory does not depend on the camera's scale
+        truth = seq.trajectory
+        for T_G_C, expect_match in ((offset, True), (np.eye(4), False)):
+            gt = load_ground_truth(bag, None, GroundTruthOptions(offset=T_G_C)).trajectory
+            t0, t1 = (seq.spec.time_s(int(s)) for s in (gt.stamps_ns[0], gt.stamps_ns[-1]))
+            cos = float(_camera_motion_direction(gt.poses[0], gt.poses[-1])
+                        @ _camera_motion_direction(truth.pose(t0), truth.pose(t1)))
+            angle_deg = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+            assert (angle_deg < 3.0) == expect_match, (profile, expect_match, angle_deg)
+        if profile == "euroc":  # the Vicon body is exact: the offset gives the camera poses themselves
+            gt = load_ground_truth(bag, None, GroundTruthOptions(offset=offset)).trajectory
+            np.testing.assert_allclose(gt.poses[0], truth.pose(seq.spec.time_s(int(gt.stamps_ns[0]))), atol=1e-6)
+    assert main(["rosbag1", "--out", str(tmp_path / "l.bag"), "--frames", "2", "--scale", "0.25", "--gt", "leica"]) == 0
+    assert "position-only ground truth" in capsys.readouterr().out

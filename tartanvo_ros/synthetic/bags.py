@@ -251,6 +251,18 @@ def _messages(seq: Sequence, msgs: _Msgs, profile: str, ground_truth: str,
         yield topic, mt, s, m
 
 
+def ground_truth_offset(profile: str, ground_truth: str = "vicon") -> Optional[FloatArray]:
+    """``T_G_C`` (4x4) of the ground truth a bag of ``profile`` holds: the camera's pose in the frame whose poses
+    the ground-truth topic gives (``tartanvo-replay --gt-offset``); None for position-only ground truth (Leica).
+
+    EuRoC Vicon: the MAV body (= the marker here), so cam0's ``T_BS``. RealSense: the T265 ``camera_pose_frame``,
+    so ``inv(T_INFRA1_T265)``."""
+    _check(profile, ground_truth, None)
+    if profile == "realsense":
+        return se3_inverse(T_INFRA1_T265)
+    return EUROC_T_BS_CAM0.copy() if ground_truth == "vicon" else None
+
+
 def _check(profile: str, ground_truth: str, compressed: Optional[str]) -> None:
     if profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; expected one of {PROFILES}")

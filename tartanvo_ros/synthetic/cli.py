@@ -9,7 +9,8 @@ from pathlib import Path
 
 from msg_adapters import CODECS
 
-from .bags import GROUND_TRUTH, PROFILES, euroc_spec, realsense_spec, write_rosbag1, write_rosbag2
+from ..geometry import quat_xyzw_from_matrix
+from .bags import GROUND_TRUTH, PROFILES, euroc_spec, ground_truth_offset, realsense_spec, write_rosbag1, write_rosbag2
 from .camera import CameraSpec, pinhole
 from .euroc import write_euroc
 from .preview import benchmark, write_montages
@@ -76,13 +77,25 @@ def _cmd_euroc(args: argparse.Namespace) -> int:
 def _cmd_rosbag2(args: argparse.Namespace) -> int:
     path = write_rosbag2(args.out, _spec(args, args.profile), args.profile, args.storage, args.gt, args.compressed)
     print(f"wrote ROS 2 bag {path} ({args.profile}, {args.storage}, {_image_kind(args.compressed)})")
+    _print_replay_hint(path, args.profile, args.gt)
     return 0
 
 
 def _cmd_rosbag1(args: argparse.Namespace) -> int:
     path = write_rosbag1(args.out, _spec(args, "euroc"), args.gt, args.compressed)
     print(f"wrote ROS 1 bag {path} ({_image_kind(args.compressed)})")
+    _print_replay_hint(path, "euroc", args.gt)
     return 0
+
+
+def _print_replay_hint(path: Path, profile: str, ground_truth: str) -> None:
+    """How to score the bag: its ground truth is of a body frame, so the replay needs the camera's pose in it."""
+    offset = ground_truth_offset(profile, ground_truth)
+    if offset is None:
+        print(f"replay: tartanvo-replay {path} --out RESULTS (position-only ground truth: translation metrics only)")
+        return
+    values = [v + 0.0 for v in (*offset[:3, 3], *quat_xyzw_from_matrix(offset[:3, :3]))]  # + 0.0: no "-0"
+    print(f"replay: tartanvo-replay {path} --out RESULTS --gt-offset " + " ".join(f"{v:.9g}" for v in values))
 
 
 def _cmd_training(args: argparse.Namespace) -> int:
