@@ -11,12 +11,17 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 stamp="$VENV/.installed-$(cat constraints.txt setup.py | sha1sum | cut -c1-12)"
 if [ ! -f "$stamp" ]; then
-  # pip's own exit status decides (PIPESTATUS[0]); grep only filters a noisy warning and may find nothing to print.
-  "$VENV/bin/python" -m pip install -q --upgrade pip 2>&1 | grep -v -E "^WARNING: Location" || [ "${PIPESTATUS[0]}" = 0 ]
+  # pip's messages (its location warnings, setuptools' editable-install notice) go to a log, shown only if pip fails.
+  log="$VENV/pip-install.log"
+  echo "setup_env: installing the pinned dependencies into $VENV (a few minutes the first time; log: $log)"
+  pip_install() {
+    "$VENV/bin/python" -m pip install -q "$@" >>"$log" 2>&1 \
+      || { cat "$log" >&2; echo "setup_env: pip install failed (log: $log)" >&2; exit 1; }
+  }
+  : >"$log"
+  pip_install --upgrade pip
   # ROS 2 Jazzy from PyPI wheels; [fastrtps] brings the RMW. Pins in constraints.txt.
-  "$VENV/bin/python" -m pip install -q -c constraints.txt \
-      'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces -e '.[test,onnx]' 2>&1 \
-      | grep -v -E "^WARNING: Location .* is ignored" || [ "${PIPESTATUS[0]}" = 0 ]
+  pip_install -c constraints.txt 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces -e '.[test,onnx]'
   "$VENV/bin/python" -c "import torch, rclpy, cv2, rosbags, mcap, onnxruntime, onnx, tartanvo_ros, msg_adapters" \
       || { echo "setup_env: the environment in $VENV is incomplete" >&2; exit 1; }
   touch "$stamp"
