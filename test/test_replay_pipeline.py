@@ -100,6 +100,18 @@ def test_batch_gives_one_table_over_recordings(recordings, random_checkpoint, tm
         assert json.loads((out / rec / "metrics.json").read_text())["frames_total"] == 5
 
 
+def test_batch_says_on_the_console_which_runs_the_table_marks_failed(recordings, random_checkpoint, tmp_path, capsys):
+    out = tmp_path / "batch"
+    assert _run(["batch", str(recordings["euroc_folder"]), "--out", str(out), "--checkpoint", str(random_checkpoint),
+                 "--max-frames", "5", "--min-poses", "6", "--name", "rand"]) == 0
+    line = next(line for line in capsys.readouterr().out.splitlines() if line.startswith(str(out / "euroc")))
+    assert "ATE (Sim3)" in line and line.endswith("; comparison.md marks it x (too few poses: 5 < 6)"), line
+    assert "x (too few poses: 5 < 6)" in (out / "comparison.md").read_text()
+    assert _run(["batch", str(recordings["euroc_folder"]), "--out", str(out), "--checkpoint", str(random_checkpoint),
+                 "--max-frames", "5", "--min-poses", "3", "--name", "rand"]) == 0
+    assert "marks it x" not in capsys.readouterr().out
+
+
 def test_offline_and_live_give_the_same_trajectory(recordings, random_checkpoint, offline_run, tmp_path, monkeypatch):
     """Live: the CLI spawns tartanvo_node, publishes each frame after the previous one was handled."""
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

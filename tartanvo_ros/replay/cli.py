@@ -28,7 +28,7 @@ from tartanvo_ros.network.matching import DIS_PRESETS
 from tartanvo_ros.node_params import DEFAULT_CAMERA_TO_BASE, transform_from_camera_to_base
 from tartanvo_ros.network.onnx_backend import BACKENDS
 from tartanvo_ros.pipeline import MOTION_SOURCES, PRECISIONS, PipelineConfig
-from tartanvo_ros.evaluation.report import MIN_POSES, Result
+from tartanvo_ros.evaluation.report import MIN_POSES, Result, failure_reason
 from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
 from tartanvo_ros.replay.errors import NoOverlapError, OutputError, ReplayError, ReplayWarning
 from tartanvo_ros.replay.harness import (
@@ -321,7 +321,7 @@ def run_replay(args: argparse.Namespace, batch: bool) -> int:
             results[rec] = {system: _one_line(exc)}
             continue
         results[rec] = {system: metrics}
-        _print_headline(args.out / rec, metrics)
+        _print_headline(args.out / rec, metrics, args.min_poses)
     write_comparison(args.out, results, min_poses=args.min_poses)
     print(f"comparison: {args.out / 'comparison.md'}")
     if len(failures) == len(args.inputs):
@@ -329,10 +329,13 @@ def run_replay(args: argparse.Namespace, batch: bool) -> int:
     return 0
 
 
-def _print_headline(out: Path, metrics: dict[str, Any]) -> None:
+def _print_headline(out: Path, metrics: dict[str, Any], min_poses: Optional[int] = None) -> None:
+    """One line per run; with ``min_poses`` (runs that go into ``comparison.md``) also why the table marks it failed."""
     ate = metrics.get("ate_sim3_rmse_m")
     text = f"ATE (Sim3) {ate:.4f} m, " if isinstance(ate, float) else ""
-    print(f"{out}: {text}{metrics['frames_tracked']}/{metrics['frames_total']} frames tracked in {metrics['runtime_s']:.2f} s")
+    failed = failure_reason(metrics, min_poses=min_poses) if min_poses is not None else None
+    note = f"; comparison.md marks it x ({failed})" if failed else ""
+    print(f"{out}: {text}{metrics['frames_tracked']}/{metrics['frames_total']} frames tracked in {metrics['runtime_s']:.2f} s{note}")
 
 
 def run_score(args: argparse.Namespace) -> int:
