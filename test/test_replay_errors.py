@@ -394,8 +394,9 @@ def test_bag_corrupt_mid_stream(recordings, tmp_path, capsys, kind):
                 read_span("/cam0/image_raw")
     est = tmp_path / "est.tum"
     est.write_text("0 0 0 0 0 0 0 1\n")
-    _fails(["score", str(est), "--gt", str(bag), "--out", str(tmp_path / "s")], RecordingError.EXIT_CODE, capsys,
-           str(bag), "truncated or corrupt")
+    offset = [] if kind == "ros1_leica" else ["--gt-offset", *OFFSET]  # Vicon: the body's poses; Leica: positions
+    _fails(["score", str(est), "--gt", str(bag), *offset, "--out", str(tmp_path / "s")],
+           RecordingError.EXIT_CODE, capsys, str(bag), "truncated or corrupt")
     assert not (tmp_path / "s").exists()
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from replay_support import (  # noqa: F401 - fixtures
 from tartanvo_ros.evaluation.io import read_tum
 from tartanvo_ros.geometry import se3_inverse
 from tartanvo_ros.replay.cli import main
+from tartanvo_ros.replay.errors import ReplayWarning
 from tartanvo_ros.replay.harness import GroundTruthOptions, TopicChoice, offline_runner, replay
 from tartanvo_ros.replay.recording import EuRoCRecording, open_recording
 from tartanvo_ros.replay.trajectories import parse_offset
@@ -100,7 +102,9 @@ def test_ros1_bag_with_leica_positions_scores_translation_only(recordings, tmp_p
     spec = small_euroc_spec()
     trajectory = Sequence(spec).trajectory
     body = OracleMotion(spec, lambda t: trajectory.pose(t) @ se3_inverse(EUROC_T_BS_CAM0))
-    metrics = replay(recordings["ros1_leica"], tmp_path / "out", offline_runner(body))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ReplayWarning)  # positions carry no frame to warn about
+        metrics = replay(recordings["ros1_leica"], tmp_path / "out", offline_runner(body))
     _assert_zero(metrics, rotation=False)
     assert metrics["position_only"] is True
     assert metrics["rpe_rot_rmse_deg"] is None

@@ -104,7 +104,9 @@ def test_batch_says_on_the_console_which_runs_the_table_marks_failed(recordings,
     out = tmp_path / "batch"
     assert _run(["batch", str(recordings["euroc_folder"]), "--out", str(out), "--checkpoint", str(random_checkpoint),
                  "--max-frames", "5", "--min-poses", "6", "--name", "rand"]) == 0
-    line = next(line for line in capsys.readouterr().out.splitlines() if line.startswith(str(out / "euroc")))
+    captured = capsys.readouterr()
+    assert "warning" not in captured.err  # a EuRoC folder's ground truth gets its T_BS: no body-frame warning
+    line = next(line for line in captured.out.splitlines() if line.startswith(str(out / "euroc")))
     assert "ATE (Sim3)" in line and line.endswith("; comparison.md marks it x (too few poses: 5 < 6)"), line
     assert "x (too few poses: 5 < 6)" in (out / "comparison.md").read_text()
     assert _run(["batch", str(recordings["euroc_folder"]), "--out", str(out), "--checkpoint", str(random_checkpoint),

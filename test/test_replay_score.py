@@ -254,3 +254,33 @@ def test_est_offset_is_validated(tmp_path, capsys):
     assert main(["score", str(gt), "--gt", str(gt), "--out", str(tmp_path / "o"), "--est-offset", "0", "0", "0", "0", "0",
                  "0", "0"]) != 0
     assert "--est-offset quaternion" in capsys.readouterr().err
+
+
+def test_score_warns_about_a_ground_truth_of_a_body_frame(tmp_path, capsys):
+    """``/groundtruth/odom`` of a results bag holds base_link poses: scored against it without --gt-offset, one warning
+    names the frame; an explicit offset (the identity: "these are camera poses") silences it."""
+    from replay_support import camera_oracle
+    from tartanvo_ros.replay.harness import offline_runner, replay
+
+    spec = small_euroc_spec(n_frames=20)
+    rec = write_recording("euroc_folder", tmp_path, spec)
+    replay(rec, tmp_path / "run", offline_runner(camera_oracle(spec)))
+    common = ["score", str(tmp_path / "run" / "estimate_tum.txt"), "--gt", str(tmp_path / "run" / "bag"),
+              "--gt-topic", "/groundtruth/odom", "--names", "est", "--min-poses", "3"]
+    assert main([*common, "--out", str(tmp_path / "a")]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and warnings[0].startswith("tartanvo-replay: warning: "), warnings
+    assert "/groundtruth/odom holds poses of frame 'base_link'" in warnings[0] and "--gt-offset" in warnings[0]
+    assert main([*common, "--out", str(tmp_path / "b"), "--gt-offset", "0", "0", "0", "0", "0", "0", "1"]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_cli_restores_the_warning_machinery(tmp_path, capsys):
+    import warnings
+
+    shown, filters = warnings.showwarning, list(warnings.filters)
+    gt = tmp_path / "gt.tum"
+    gt.write_text("0 0 0 0 0 0 0 1\n")
+    main(["score", str(tmp_path / "missing.tum"), "--gt", str(gt), "--out", str(tmp_path / "o")])
+    capsys.readouterr()
+    assert warnings.showwarning is shown and warnings.filters == filters

@@ -93,5 +93,8 @@ def test_bag_subcommands_print_the_ground_truth_offset_that_makes_it_camera_pose
         if profile == "euroc":  # the Vicon body is exact: the offset gives the camera poses themselves
             gt = load_ground_truth(bag, None, GroundTruthOptions(offset=offset)).trajectory
             np.testing.assert_allclose(gt.poses[0], truth.pose(seq.spec.time_s(int(gt.stamps_ns[0]))), atol=1e-6)
+    assert main(["rosbag1", "--out", str(tmp_path / "v.bag"), "--frames", "2", "--scale", "0.25"]) == 0
+    assert f"replay: tartanvo-replay {tmp_path / 'v.bag'} --out RESULTS --gt-offset -0.0216401455 " in capsys.readouterr().out
     assert main(["rosbag1", "--out", str(tmp_path / "l.bag"), "--frames", "2", "--scale", "0.25", "--gt", "leica"]) == 0
-    assert "position-only ground truth" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "position-only ground truth" in out and "--gt-offset" not in out

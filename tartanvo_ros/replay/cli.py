@@ -30,7 +30,14 @@ from tartanvo_ros.network.onnx_backend import BACKENDS
 from tartanvo_ros.pipeline import MOTION_SOURCES, PRECISIONS, PipelineConfig
 from tartanvo_ros.evaluation.report import MIN_POSES, Result, failure_reason
 from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
-from tartanvo_ros.replay.errors import NoOverlapError, OutputError, ReplayError, ReplayWarning
+from tartanvo_ros.replay.errors import (
+    EstimateFrameWarning,
+    GroundTruthFrameWarning,
+    NoOverlapError,
+    OutputError,
+    ReplayError,
+    ReplayWarning,
+)
 from tartanvo_ros.replay.harness import (
     GroundTruthOptions,
     Runner,
@@ -39,6 +46,7 @@ from tartanvo_ros.replay.harness import (
     list_topics,
     load_ground_truth,
     replay,
+    warn_body_frame,
 )
 from tartanvo_ros.replay.results import staged_dir, write_failure
 from tartanvo_ros.replay.scoring import ASSOCIATION_MODES, AssociationConfig
@@ -346,6 +354,8 @@ def run_score(args: argparse.Namespace) -> int:
         raise ReplayError(f"system names must be unique, got {names}")
     options = _gt_options(args)
     gt = load_ground_truth(args.gt, args.gt_topic, options)
+    if options.offset is None:
+        warn_body_frame(gt, "--gt-offset", GroundTruthFrameWarning)
     recording = check_name(args.recording or (args.gt.stem if args.gt.is_file() else args.gt.name), "recording")
     est_offset = parse_offset(args.est_offset, "--est-offset") if args.est_offset else None
     estimates = []
@@ -354,18 +364,18 @@ def run_score(args: argparse.Namespace) -> int:
         if est_offset is not None:
             series = apply_offset(series, est_offset, "--est-offset")
         elif series.is_body_frame:
-            sys.stderr.write(
-                f"{PROG}: warning: {series.source} holds poses of frame '{series.child_frame_id}', not of the camera: "
-                "the ground truth is camera poses, so RPE is wrong unless --est-offset gives the camera's pose in it "
-                f"(tartanvo_node's default camera_to_base: --est-offset {_NODE_OFFSET_ARGS})\n"
-            )
+            warnings.warn(EstimateFrameWarning(
+                f"{series.body_frame_warning('--est-offset')}; tartanvo_node's /tartanvo/odom is base_link, its default "
+                f"camera_to_base gives --est-offset {_NODE_OFFSET_ARGS}"
+            ))
         estimates.append((check_name(name, "system"), series))
     span = image_span_ns(args.gt)  # read before the results folder is made: a corrupt recording leaves nothing
     args.out.mkdir(parents=True, exist_ok=True)
     results = score_recording(args.out, recording, estimates, gt, association=_association(args), recording_span_ns=span)
     for system, result in results.items():
         line = f"x ({result})" if isinstance(result, str) else f"ATE (Sim3) {result['ate_sim3_rmse_m']:.4f} m"
-        print(f"{recording}/{system}: {line}")
+        failed = None if isinstance(result, str) else failure_reason(result, min_poses=args.min_poses)
+        print(f"{recording}/{system}: {line}" + (f"; comparison.md marks it x ({failed})" if failed else ""))
     write_comparison(args.out, collect_results(args.out), min_poses=args.min_poses)
     print(f"comparison: {args.out / 'comparison.md'}")
     if all(isinstance(r, str) for r in results.values()):

@@ -1,7 +1,8 @@
-"""Errors of the replay harness: each names the file, topic or time range at fault.
+"""Errors and warnings of the replay harness: each names the file, topic or time range at fault.
 
 The CLI turns every :class:`ReplayError` into a one-line message and the exit code of its class
-(``EXIT_CODE``), so scripts can tell a bad recording from a missing ground truth.
+(``EXIT_CODE``), so scripts can tell a bad recording from a missing ground truth, and every
+:class:`ReplayWarning` into a one-line ``warning:`` message (the run goes on).
 """
 from __future__ import annotations
 
@@ -87,3 +88,7 @@ class ReplayWarning(UserWarning):
 
 class GroundTruthFrameWarning(ReplayWarning):
     """The ground truth's messages name a body frame, not a camera frame, and no ``--gt-offset`` was given."""
+
+
+class EstimateFrameWarning(ReplayWarning):
+    """Score mode: an estimate's messages name a body frame, not a camera frame, and no ``--est-offset`` was given."""

@@ -18,6 +18,7 @@ from tartanvo_ros.replay.errors import (
     GroundTruthError,
     GroundTruthFrameWarning,
     NoFramesError,
+    ReplayWarning,
     TopicError,
     TrajectoryFileError,
 )
@@ -216,19 +217,24 @@ def open_inputs(path: Path, choice: TopicChoice, gt: GroundTruthOptions) -> Inpu
         else:
             frames, count, details = _bag_frames(recording, choice)
         series = _ground_truth(recording, choice, gt)
+        details["ground truth"] = series.source if series is not None else "none"
+        if series is not None and series.position_only:
+            details["ground truth"] += " (positions only: translation metrics only)"
+        if series is not None and gt.offset is None and series.is_body_frame:
+            details["ground truth"] += f" (poses of frame '{series.child_frame_id}' taken as camera poses: no --gt-offset)"
+            warn_body_frame(series, "--gt-offset", GroundTruthFrameWarning)
     except BaseException:
         recording.close()
         raise
-    details["ground truth"] = series.source if series is not None else "none"
-    if series is not None and series.position_only:
-        details["ground truth"] += " (positions only: translation metrics only)"
-    if series is not None and gt.offset is None and series.is_body_frame:
-        details["ground truth"] += f" (poses of frame '{series.child_frame_id}' taken as camera poses: no --gt-offset)"
-        warnings.warn(GroundTruthFrameWarning(
-            f"{series.source} holds poses of frame '{series.child_frame_id}', not of the camera, and no --gt-offset "
-            "gives the camera's pose in it (T_B_C): the ATE absorbs the rotation between the two, the RPE does not"
-        ), stacklevel=2)
     return Inputs(recording, frames, count, series, details)
+
+
+def warn_body_frame(series: PoseSeries, option: str, category: type[ReplayWarning]) -> None:
+    """Warn (``category``) when ``series`` holds poses of a body frame that no ``option`` offset turned into the
+    camera's; the caller checks that no offset was given."""
+    text = series.body_frame_warning(option)
+    if text is not None:
+        warnings.warn(category(text), stacklevel=3)
 
 
 def replay(

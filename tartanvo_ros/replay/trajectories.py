@@ -29,6 +29,9 @@ from tartanvo_ros.replay.recording import BagRecording, format_topics, is_bag, m
 
 FloatArray = npt.NDArray[np.float64]
 
+TOPIC_OPTIONS = {"estimate": "--est-topic", "ground truth": "--gt-topic"}
+"""The ``tartanvo-replay`` option that names each trajectory's topic, for the error messages."""
+
 POSE_TYPES: tuple[str, ...] = (
     "geometry_msgs/msg/TransformStamped",
     "geometry_msgs/msg/PoseStamped",
@@ -53,6 +56,16 @@ class PoseSeries:
     def is_body_frame(self) -> bool:
         """The messages name a child frame that is not a camera optical frame (REP-103 ``*_optical_frame``)."""
         return bool(self.child_frame_id) and "optical" not in str(self.child_frame_id)
+
+    def body_frame_warning(self, option: str) -> Optional[str]:
+        """Why these poses may not be camera poses (a body frame, and no ``option`` offset applied), else None."""
+        if not self.is_body_frame:
+            return None
+        return (
+            f"{self.source} holds poses of frame '{self.child_frame_id}', not of the camera, and no {option} gives the "
+            f"camera's pose in it: they are scored as camera poses, so the RPE includes the rotation between "
+            f"the two and the ATE their lever arm ({option} 0 0 0 0 0 0 1 says they are camera poses)"
+        )
 
 
 def parse_offset(values: Sequence[float], option: str = "--gt-offset") -> FloatArray:
@@ -131,10 +144,11 @@ def series_from_bag_topic(bag: BagRecording, topic: str, msgtype: str) -> PoseSe
 
 
 def bag_trajectory_topic(bag: BagRecording, override: Optional[str], candidates: Sequence[str], what: str) -> tuple[str, str]:
-    """``(topic, msgtype)`` of the trajectory topic for ``what`` (override, candidate, or the only pose topic).
+    """``(topic, msgtype)`` of the trajectory topic for ``what`` (``"estimate"`` or ``"ground truth"``): the override,
+    a candidate, or the only pose topic.
 
-    Raises ``TopicError`` naming the candidates when several pose topics leave the choice open, and listing the
-    bag's topics when there is none."""
+    Raises ``TopicError`` naming the bag's pose topics when several leave the choice open, and listing all its topics
+    when there is none."""
     topics = bag.topics()
     found = pick_topic(topics, override, candidates, TRAJECTORY_TYPES, what)
     if found is not None:
@@ -143,16 +157,12 @@ def bag_trajectory_topic(bag: BagRecording, override: Optional[str], candidates:
     if typed:
         raise TopicError(
             f"{bag.path}: {len(typed)} topics could be the {what} ({format_topics(typed)}); "
-            f"pass the topic explicitly ({_TOPIC_OPTION.get(what, 'the topic option')})"
+            f"pass the topic explicitly ({TOPIC_OPTIONS[what]})"
         )
     raise TopicError(
         f"{bag.path}: no {what} topic found (need one of {list(TRAJECTORY_TYPES)}); "
-        f"topics: {format_topics(topics)}; pass the topic explicitly"
+        f"topics: {format_topics(topics)}; pass the topic explicitly ({TOPIC_OPTIONS[what]})"
     )
-
-
-_TOPIC_OPTION = {"estimate": "--est-topic", "ground truth": "--gt-topic"}
-"""The ``tartanvo-replay`` option that names the topic of each trajectory, for the error messages."""
 
 
 def _count_columns(path: Path) -> int:

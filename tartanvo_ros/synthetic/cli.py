@@ -3,6 +3,7 @@ benchmark the renderer and draw preview montages."""
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -89,13 +90,15 @@ def _cmd_rosbag1(args: argparse.Namespace) -> int:
 
 
 def _print_replay_hint(path: Path, profile: str, ground_truth: str) -> None:
-    """How to score the bag: its ground truth is of a body frame, so the replay needs the camera's pose in it."""
+    """The command that replays and scores the bag: with the camera's pose in the ground truth's frame (``--gt-offset``),
+    except for position-only ground truth."""
+    command = f"tartanvo-replay {shlex.quote(str(path))} --out RESULTS"
     offset = ground_truth_offset(profile, ground_truth)
     if offset is None:
-        print(f"replay: tartanvo-replay {path} --out RESULTS (position-only ground truth: translation metrics only)")
+        print(f"replay: {command} (position-only ground truth: translation metrics only)")
         return
     values = [v + 0.0 for v in (*offset[:3, 3], *quat_xyzw_from_matrix(offset[:3, :3]))]  # + 0.0: no "-0"
-    print(f"replay: tartanvo-replay {path} --out RESULTS --gt-offset " + " ".join(f"{v:.9g}" for v in values))
+    print(f"replay: {command} --gt-offset " + " ".join(f"{v:.9g}" for v in values))
 
 
 def _cmd_training(args: argparse.Namespace) -> int:
