@@ -34,6 +34,10 @@ MATCHERS = ("network", "dis")
 PathLike = Union[str, "os.PathLike[str]"]
 
 
+BARE_STATE_DICT_TRAINED_ON = "not recorded: a bare state dict in the layout of the authors' tartanvo_1914.pkl (TartanAir, if it is that file)"
+"""What a bare state dict (no project metadata) says about its training: nothing; the layout is the release's."""
+
+
 @dataclass(frozen=True)
 class ModelMetadata:
     """What a checkpoint contains and how its outputs are scaled."""
@@ -43,7 +47,7 @@ class ModelMetadata:
     pose_std: tuple = POSE_STD
     flow_norm: float = FLOW_NORM
     dis_preset: str = "medium"
-    trained_on: str = "TartanAir (authors' release tartanvo_1914.pkl)"
+    trained_on: str = BARE_STATE_DICT_TRAINED_ON
     training: Dict[str, Any] = field(default_factory=dict)
     source: str = "official"
 

@@ -37,6 +37,7 @@ def test_official_layout_loads_in_eval_mode(official_file, official_state):
     assert not model.training
     assert isinstance(model.flowNet, PWCDCNet)
     assert model.metadata.matcher == "network"
+    assert model.metadata.trained_on.startswith("not recorded: a bare state dict")  # any weights in this layout
     assert_weights_equal(model, official_state)
 
 
