@@ -341,9 +341,14 @@ def _print_headline(out: Path, metrics: dict[str, Any], min_poses: Optional[int]
     """One line per run; with ``min_poses`` (runs that go into ``comparison.md``) also why the table marks it failed."""
     ate = metrics.get("ate_sim3_rmse_m")
     text = f"ATE (Sim3) {ate:.4f} m, " if isinstance(ate, float) else ""
-    failed = failure_reason(metrics, min_poses=min_poses) if min_poses is not None else None
-    note = f"; comparison.md marks it x ({failed})" if failed else ""
+    note = "" if min_poses is None else _table_note(metrics, min_poses)
     print(f"{out}: {text}{metrics['frames_tracked']}/{metrics['frames_total']} frames tracked in {metrics['runtime_s']:.2f} s{note}")
+
+
+def _table_note(metrics: dict[str, Any], min_poses: int) -> str:
+    """``"; comparison.md marks it x (reason)"`` for a scored run that the comparison table counts as failed, else ``""``."""
+    failed = failure_reason(metrics, min_poses=min_poses)
+    return f"; comparison.md marks it x ({failed})" if failed else ""
 
 
 def run_score(args: argparse.Namespace) -> int:
@@ -363,19 +368,18 @@ def run_score(args: argparse.Namespace) -> int:
         series = read_trajectory_file(path, topic=args.est_topic, times=args.times, rate_hz=args.rate_hz)
         if est_offset is not None:
             series = apply_offset(series, est_offset, "--est-offset")
-        elif series.is_body_frame:
-            warnings.warn(EstimateFrameWarning(
-                f"{series.body_frame_warning('--est-offset')}; tartanvo_node's /tartanvo/odom is base_link, its default "
-                f"camera_to_base gives --est-offset {_NODE_OFFSET_ARGS}"
-            ))
+        else:
+            warn_body_frame(series, "--est-offset", EstimateFrameWarning, hint=(
+                f"; tartanvo_node's /tartanvo/odom is base_link, its default camera_to_base gives --est-offset "
+                f"{_NODE_OFFSET_ARGS}"))
         estimates.append((check_name(name, "system"), series))
     span = image_span_ns(args.gt)  # read before the results folder is made: a corrupt recording leaves nothing
     args.out.mkdir(parents=True, exist_ok=True)
     results = score_recording(args.out, recording, estimates, gt, association=_association(args), recording_span_ns=span)
     for system, result in results.items():
         line = f"x ({result})" if isinstance(result, str) else f"ATE (Sim3) {result['ate_sim3_rmse_m']:.4f} m"
-        failed = None if isinstance(result, str) else failure_reason(result, min_poses=args.min_poses)
-        print(f"{recording}/{system}: {line}" + (f"; comparison.md marks it x ({failed})" if failed else ""))
+        note = "" if isinstance(result, str) else _table_note(result, args.min_poses)
+        print(f"{recording}/{system}: {line}{note}")
     write_comparison(args.out, collect_results(args.out), min_poses=args.min_poses)
     print(f"comparison: {args.out / 'comparison.md'}")
     if all(isinstance(r, str) for r in results.values()):

@@ -229,12 +229,12 @@ def open_inputs(path: Path, choice: TopicChoice, gt: GroundTruthOptions) -> Inpu
     return Inputs(recording, frames, count, series, details)
 
 
-def warn_body_frame(series: PoseSeries, option: str, category: type[ReplayWarning]) -> None:
+def warn_body_frame(series: PoseSeries, option: str, category: type[ReplayWarning], hint: str = "") -> None:
     """Warn (``category``) when ``series`` holds poses of a body frame that no ``option`` offset turned into the
-    camera's; the caller checks that no offset was given."""
+    camera's, ``hint`` appended; the caller checks that no offset was given."""
     text = series.body_frame_warning(option)
     if text is not None:
-        warnings.warn(category(text), stacklevel=3)
+        warnings.warn(category(text + hint), stacklevel=3)
 
 
 def replay(
