@@ -13,8 +13,9 @@ its peak RSS is its own. Cases:
   the default allocator).
   With ONNX Runtime installed it runs the pose network and the per-frame encoder there, as ``VOSession`` does by
   default (``inference_backend="auto"``); ``official-optimised-torch``: the same path all in torch. On AMD CPUs the
-  Winograd convolutions' batched products run through oneDNN (``winograd.use_onednn_products``);
-  ``official-optimised-bmm`` runs them through ``torch.bmm`` (MKL) instead, as on Intel CPUs.
+  Winograd convolutions' products, their transforms' and the few-output layers' run through oneDNN
+  (``products.use_onednn_products``); ``official-optimised-bmm`` runs them through ``torch.bmm`` / ``torch.mm`` (MKL)
+  instead, as on Intel CPUs.
 - ``official-optimised-bf16``: the optimised path with the matching network under bf16 autocast
   (``precision="bf16"``), plus its deviation from fp32 on the first pair (same weights).
 - ``official-lockstep``: ``official-plain`` and ``official-optimised`` in two processes (same weights and frames,
@@ -74,7 +75,7 @@ import torch
 
 from .checkpoint import BUNDLED_DIS_PRESET, ModelMetadata, build_model, default_checkpoint_path, load_checkpoint
 from .device import DeviceError, resolve_device
-from .network import VONet, correlation, correlation_reference, winograd
+from .network import VONet, correlation, correlation_reference, products
 from .network.onnx_backend import OnnxEncoder, OnnxPoseNet, wants_onnxruntime
 from .network.pwcnet import FLOW_NORM
 from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads, use_recommended_opencv_threads
@@ -169,14 +170,14 @@ def _official_model(device: torch.device, plain: bool) -> VONet:
 
 
 def _count_gflop(fn: Callable[[], Any]) -> float:
-    """GFLOP that ``fn`` executes, counted by torch's FLOP counter. oneDNN's matrix product (``winograd``'s
-    products on AMD CPUs) is invisible to that counter, so the count runs them as ``torch.bmm``: the same arithmetic.
+    """GFLOP that ``fn`` executes, counted by torch's FLOP counter. oneDNN's matrix product (``products``' on AMD
+    CPUs) is invisible to that counter, so the count runs them as ``torch.bmm`` / ``torch.mm``: the same arithmetic.
     It switches a module-wide setting: call it only while no other thread runs the network (the benchmark counts
     after timing)."""
     from torch.utils.flop_counter import FlopCounterMode
 
     counter = FlopCounterMode(display=False)
-    with winograd.bmm_products(), counter:
+    with products.torch_products(), counter:
         fn()
     return counter.get_total_flops() / 1e9
 
@@ -291,10 +292,10 @@ def _official_step(name: str, repeats: int, device: torch.device) -> "tuple[Call
 
 
 def _with_bmm_products(step: Callable[[int], Any]) -> Callable[[int], Any]:
-    """``step`` with the Winograd products through ``torch.bmm`` (``official-optimised-bmm``), the module's setting
-    restored after each call."""
+    """``step`` with every ``products`` product through ``torch.bmm`` / ``torch.mm`` (``official-optimised-bmm``), the
+    module's setting restored after each call."""
     def bmm_step(i: int) -> Any:
-        with winograd.bmm_products():
+        with products.torch_products():
             return step(i)
 
     return bmm_step
@@ -566,12 +567,13 @@ SIMD_FLAGS = ("avx2", "avx512f", "amx_tile")
 
 
 def machine_description(cpuinfo: str = "/proc/cpuinfo") -> str:
-    """CPU model, its SIMD flags of ``SIMD_FLAGS``, logical CPUs, the Winograd products' library, torch and Python."""
+    """CPU model, its SIMD flags of ``SIMD_FLAGS``, logical CPUs, the optimised path's matrix products' library (oneDNN
+    or torch's), torch and Python."""
     cpu = cpu_info(cpuinfo)
     flags = [f for f in SIMD_FLAGS if f in cpu.flags]
-    products = "oneDNN" if winograd.use_onednn_products else "torch.bmm"
+    library = "oneDNN" if products.use_onednn_products else "torch (MKL)"
     return (f"{cpu.model or platform.processor() or platform.machine()} ({' '.join(flags) or 'no AVX2'}), "
-            f"{os.cpu_count()} logical CPUs, Winograd products: {products}, "
+            f"{os.cpu_count()} logical CPUs, matrix products: {library}, "
             f"torch {torch.__version__}, Python {platform.python_version()}")
 
 

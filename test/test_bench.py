@@ -166,24 +166,24 @@ def test_the_flop_count_sees_the_onednn_products(monkeypatch: pytest.MonkeyPatch
     """oneDNN's op is invisible to torch's counter: the count runs the products as bmm, then restores the setting."""
     import torch
 
-    from tartanvo_ros.network import winograd
+    from tartanvo_ros.network import products
 
-    if winograd._ONEDNN_LINEAR is None:
+    if products.ONEDNN_LINEAR is None:
         pytest.skip("this torch build has no oneDNN linear op")
-    monkeypatch.setattr(winograd, "use_onednn_products", True)
+    monkeypatch.setattr(products, "use_onednn_products", True)
     transformed, kernels = torch.randn(36, 10, 4), torch.randn(36, 4, 3)
-    assert bench._count_gflop(lambda: winograd.batched_product(transformed, kernels)) * 1e9 == 2 * 36 * 10 * 4 * 3
-    assert winograd.use_onednn_products is True
+    assert bench._count_gflop(lambda: products.batched_product(transformed, kernels)) * 1e9 == 2 * 36 * 10 * 4 * 3
+    assert products.use_onednn_products is True
 
 
 def test_the_bmm_case_runs_bmm_products_and_restores_the_setting(monkeypatch: pytest.MonkeyPatch) -> None:
-    from tartanvo_ros.network import winograd
+    from tartanvo_ros.network import products
 
-    monkeypatch.setattr(winograd, "use_onednn_products", True)
+    monkeypatch.setattr(products, "use_onednn_products", True)
     seen = []
-    step = bench._with_bmm_products(lambda i: seen.append(winograd.use_onednn_products))
+    step = bench._with_bmm_products(lambda i: seen.append(products.use_onednn_products))
     step(0)
-    assert seen == [False] and winograd.use_onednn_products is True
+    assert seen == [False] and products.use_onednn_products is True
 
 
 def test_paced_compute_sleeps_to_the_period_and_times_only_the_work(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -214,6 +214,6 @@ def test_the_machine_line_names_the_cpu_and_its_simd_flags(tmp_path) -> None:
     info = tmp_path / "cpuinfo"
     info.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse avx2 fma avx512f\n")
     line = bench.machine_description(str(info))
-    assert line.startswith("AMD EPYC (avx2 avx512f), ") and "Winograd products: " in line
+    assert line.startswith("AMD EPYC (avx2 avx512f), ") and "matrix products: " in line
     info.write_text("processor\t: 0\nmodel name\t: Old CPU\nflags\t\t: fpu sse\n")
     assert bench.machine_description(str(info)).startswith("Old CPU (no AVX2), ")

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from tartanvo_ros.bench import _official_model
-from tartanvo_ros.network import winograd
+from tartanvo_ros.network import products, winograd
 
 META = torch.device("meta")
 
@@ -34,7 +34,7 @@ def test_the_streaming_path_runs_on_the_device_without_host_tensors(model_on_met
         raise AssertionError("the Winograd convolutions are the CPU's; a GPU runs cuDNN's")
 
     monkeypatch.setattr(winograd, "conv3x3", no_winograd)
-    monkeypatch.setattr(winograd, "batched_product", no_winograd)
+    monkeypatch.setattr(products, "batched_product", no_winograd)
     im1, im2, layer = _inputs()
     with torch.inference_mode():
         pyramid1, pyramid2 = model_on_meta.encode(im1), model_on_meta.encode(im2)  # each frame once, as VOSession does

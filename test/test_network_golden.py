@@ -14,7 +14,7 @@ from golden import (
     rel_error,
 )
 
-from tartanvo_ros.network import VONet, correlation, correlation_reference, winograd
+from tartanvo_ros.network import VONet, correlation, correlation_reference, products, winograd
 from tartanvo_ros.network.pwcnet import warp
 
 
@@ -78,9 +78,9 @@ def test_posenet_golden(golden_model):
 def test_full_network_golden(golden_model, golden_inputs, fast, onednn, monkeypatch):
     """Every path we ship reproduces the golden outputs: the optimised decoder with its Winograd products through
     oneDNN (AMD CPUs with AVX-512) or torch.bmm (elsewhere), and the plain decoder."""
-    if onednn and winograd._ONEDNN_LINEAR is None:
+    if onednn and products.ONEDNN_LINEAR is None:
         pytest.skip("this torch build has no oneDNN linear op")
-    monkeypatch.setattr(winograd, "use_onednn_products", onednn)
+    monkeypatch.setattr(products, "use_onednn_products", onednn)
     golden_model.flowNet.fast = fast
     try:
         with torch.inference_mode():

@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 
 from tartanvo_ros.bench import init_he_normal_
-from tartanvo_ros.network import PWCDCNet, pwcnet, winograd
+from tartanvo_ros.network import PWCDCNet, products, pwcnet, winograd
 from tartanvo_ros.network.fastops import conv3x3_few_outputs_padded, conv_transpose4x4s2_few_outputs_padded
 
 
@@ -95,9 +95,9 @@ def _decode(net: PWCDCNet, im1: torch.Tensor, im2: torch.Tensor, winograd: bool)
 def test_winograd_decoder_equals_the_direct_one(onednn: bool, monkeypatch: pytest.MonkeyPatch):
     """Levels 2-3 dense blocks and the context network as Winograd convolutions, batched, within 1e-4 relative,
     with the 36 products through oneDNN or through torch.bmm."""
-    if onednn and winograd._ONEDNN_LINEAR is None:
+    if onednn and products.ONEDNN_LINEAR is None:
         pytest.skip("this torch build has no oneDNN linear op")
-    monkeypatch.setattr(winograd, "use_onednn_products", onednn)
+    monkeypatch.setattr(products, "use_onednn_products", onednn)
     net = _random_net(4)
     gen = torch.Generator().manual_seed(5)
     im1 = torch.rand(2, 3, 128, 192, generator=gen)
@@ -161,50 +161,17 @@ def test_default_decoder_can_be_trained_through():
     assert grad is not None and torch.isfinite(grad).all() and grad.abs().sum() > 0
 
 
-@pytest.mark.parametrize("layout", ["contiguous", "transform_weight"])
-def test_batched_product_equals_bmm_on_column_slices(layout: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The dense blocks multiply a column slice of the transformed map (rows strided) by kernels laid out as
-    ``transform_weight`` returns them: oneDNN's products match bmm's."""
-    if winograd._ONEDNN_LINEAR is None:
-        pytest.skip("this torch build has no oneDNN linear op")
-    monkeypatch.setattr(winograd, "use_onednn_products", True)
-    gen = torch.Generator().manual_seed(9)
-    wide = torch.randn(36, 50, 23, generator=gen)
-    transformed = wide[..., 7:]  # (36, 50, 16), row stride 23
-    if layout == "contiguous":
-        kernels = torch.randn(36, 16, 5, generator=gen)
-    else:
-        kernels = winograd.transform_weight(torch.randn(5, 16, 3, 3, generator=gen))
-        assert not kernels.is_contiguous() and kernels[0].t().is_contiguous()
-    expected = torch.bmm(transformed.double(), kernels.double())
-    actual = winograd.batched_product(transformed, kernels)
-    assert actual.shape == (36, 50, 5) and actual.dtype == torch.float32
-    assert _rel(actual.double(), expected) < 1e-6
-    # float64 (and any non-fp32 input) takes torch.bmm
-    torch.testing.assert_close(winograd.batched_product(transformed.double(), kernels.double()), expected, rtol=0, atol=0)
+def test_padded_buffer_zeroes_everything_outside_the_map():
+    """The interior is left for the caller; the border and the rows and columns past the map must be zero even in
+    memory that held other values (here: a ``like`` whose new tensors are all NaN)."""
 
+    class DirtyMemory:
+        def new_empty(self, shape: "tuple[int, ...]") -> torch.Tensor:
+            return torch.full(shape, float("nan"))
 
-def test_batched_product_keeps_gradients(monkeypatch: pytest.MonkeyPatch) -> None:
-    """oneDNN's op has no autograd: with gradients wanted the products go through bmm and gradients flow."""
-    monkeypatch.setattr(winograd, "use_onednn_products", True)
-    gen = torch.Generator().manual_seed(10)
-    transformed = torch.randn(36, 7, 4, generator=gen, requires_grad=True)
-    kernels = torch.randn(36, 4, 3, generator=gen, requires_grad=True)
-    winograd.batched_product(transformed, kernels).sum().backward()
-    assert transformed.grad is not None and kernels.grad is not None
-    torch.testing.assert_close(transformed.grad, kernels.sum(dim=2).unsqueeze(1).expand(36, 7, 4))
-
-
-def test_onednn_products_are_chosen_for_amd_cpus_with_avx512_only(tmp_path):
-    """MKL's GEMM runs AVX2 code on AMD CPUs, oneDNN AVX-512: the vendor and the flags decide, and an unreadable
-    cpuinfo means no."""
-    cpus = {
-        "amd-avx512": ("AuthenticAMD", "fpu sse avx2 avx512f avx512bw", True),
-        "amd-avx2": ("AuthenticAMD", "fpu sse avx2 fma", False),
-        "intel-avx512": ("GenuineIntel", "fpu sse avx2 avx512f amx_tile", False),
-    }
-    for name, (vendor, flags, expected) in cpus.items():
-        path = tmp_path / name
-        path.write_text(f"processor\t: 0\nvendor_id\t: {vendor}\nflags\t\t: {flags}\n\nprocessor\t: 1\n")
-        assert winograd._amd_avx512_cpu(str(path)) is expected, name
-    assert not winograd._amd_avx512_cpu(str(tmp_path / "missing"))
+    buffer = winograd.padded_buffer(2, 9, 13, 3, DirtyMemory())  # type: ignore[arg-type]
+    assert buffer.shape == (2, 14, 18, 3)
+    outside = torch.ones(buffer.shape, dtype=torch.bool)
+    outside[:, 1:10, 1:14] = False
+    assert torch.equal(buffer[outside], torch.zeros(int(outside.sum())))
+    assert torch.isnan(buffer[:, 1:10, 1:14]).all()

@@ -3,12 +3,20 @@
 A 3x3 convolution (or a 4x4 stride-2 transposed convolution) with only 2 output channels reaches a few
 percent of the CPU's peak in oneDNN. Written as one matrix product ``(taps x out, C) @ (C, H*W)`` that
 reads the input once, followed by shifted sums of the small per-tap maps, it computes the same values
-(up to floating-point summation order) several times faster.
+(up to floating-point summation order) several times faster. The products are ``products.matmul`` (oneDNN on AMD
+CPUs with AVX-512).
 """
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+
+from .products import matmul
+
+
+def _per_image(weights: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``weights @ x[i]`` for every image: ``(R, C)`` and ``(B, C, N)`` -> ``(B, R, N)``."""
+    return torch.stack([matmul(weights, image) for image in x.unbind(0)])
 
 
 def _sum_3x3_taps(taps: torch.Tensor, bias: torch.Tensor, h: int, w: int, dilation: int) -> torch.Tensor:
@@ -37,7 +45,7 @@ def conv3x3_few_outputs(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tenso
     """``F.conv2d(x, weight, bias, padding=dilation, dilation=dilation)`` for a 3x3 kernel."""
     b, c, h, w = x.shape
     o = weight.shape[0]
-    taps = torch.matmul(weight.permute(2, 3, 0, 1).reshape(9 * o, c), x.reshape(b, c, h * w))
+    taps = _per_image(weight.permute(2, 3, 0, 1).reshape(9 * o, c), x.reshape(b, c, h * w))
     p = dilation
     padded = F.pad(taps.reshape(b, 9 * o, h, w), (p, p, p, p)).reshape(b, 3, 3, o, h + 2 * p, w + 2 * p)
     return _sum_3x3_taps(padded, bias, h, w, p)
@@ -51,7 +59,7 @@ def conv3x3_few_outputs_padded(buffer: torch.Tensor, h: int, w: int, weight: tor
     """
     b, hp, wp, c = buffer.shape
     o = weight.shape[0]
-    taps = torch.matmul(buffer.reshape(b, hp * wp, c), weight.permute(1, 2, 3, 0).reshape(c, 9 * o))
+    taps = matmul(buffer.reshape(b * hp * wp, c), weight.permute(2, 3, 0, 1).reshape(9 * o, c).t())
     return _sum_3x3_taps(taps.view(b, hp, wp, 3, 3, o).permute(0, 3, 4, 5, 1, 2), bias, h, w, 1)
 
 
@@ -59,7 +67,7 @@ def conv_transpose4x4s2_few_outputs(x: torch.Tensor, weight: torch.Tensor, bias:
     """``F.conv_transpose2d(x, weight, bias, stride=2, padding=1)`` for a 4x4 kernel; (B, C, H, W) -> (B, O, 2H, 2W)."""
     b, c, h, w = x.shape
     o = weight.shape[1]
-    taps = torch.matmul(weight.permute(2, 3, 1, 0).reshape(16 * o, c), x.reshape(b, c, h * w)).reshape(b, 4, 4, o, h, w)
+    taps = _per_image(weight.permute(2, 3, 1, 0).reshape(16 * o, c), x.reshape(b, c, h * w)).reshape(b, 4, 4, o, h, w)
     return _scatter_4x4s2_taps(taps, bias)
 
 
@@ -69,6 +77,6 @@ def conv_transpose4x4s2_few_outputs_padded(
     """``conv_transpose4x4s2_few_outputs`` of the ``h x w`` map at offset (1, 1) of a channels-last buffer (B, Hp, Wp, C)."""
     b, hp, wp, c = buffer.shape
     o = weight.shape[1]
-    taps = torch.matmul(buffer.reshape(b, hp * wp, c), weight.permute(0, 2, 3, 1).reshape(c, 16 * o))
+    taps = matmul(buffer.reshape(b * hp * wp, c), weight.permute(2, 3, 1, 0).reshape(16 * o, c).t())
     interior = taps.view(b, hp, wp, 4, 4, o)[:, 1 : h + 1, 1 : w + 1]
     return _scatter_4x4s2_taps(interior.permute(0, 3, 4, 5, 1, 2), bias)

@@ -27,7 +27,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from .correlation import MAX_DISPLACEMENT, correlation
-from . import winograd
+from . import products, winograd
 from .derived import DerivedWeights
 from .fastops import (
     conv3x3_few_outputs,
@@ -246,10 +246,10 @@ class PWCDCNet(DerivedWeights):
         winograd.transform_input(buf[..., start:], transformed[..., start:])
         for i, cout in enumerate(_DENSE_CHANNELS):
             kernels, bias = self._winograd_weight(f"conv{level}_{i}")
-            products = winograd.batched_product(transformed[..., start:], kernels)
+            product_maps = products.batched_product(transformed[..., start:], kernels)
             start -= cout
             out = buf[:, 1 : h + 1, 1 : w + 1, start : start + cout]
-            winograd.transform_output(products, bias, out)
+            winograd.transform_output(product_maps, bias, out)
             F.leaky_relu(out, 0.1, inplace=True)
             if transform_all or i + 1 < len(_DENSE_CHANNELS):
                 winograd.transform_input(buf[..., start : start + cout], transformed[..., start : start + cout])
@@ -260,7 +260,7 @@ class PWCDCNet(DerivedWeights):
         b = buf.shape[0]
         kernels, bias = self._winograd_weight("dc_conv1")
         x = buf.new_empty((b, h, w, kernels.shape[2]))
-        winograd.transform_output(winograd.batched_product(transformed, kernels), bias, x)
+        winograd.transform_output(products.batched_product(transformed, kernels), bias, x)
         F.leaky_relu(x, 0.1, inplace=True)
         for i in range(2, 7):
             kernels, bias = self._winograd_weight(f"dc_conv{i}")

@@ -11,10 +11,10 @@ Layout: feature maps are channels-last (``(B, H, W, C)``) in a zero-bordered buf
 ``Hp = 4 * ceil(H / 4) + 2`` (one zero row above, the rest below), so the 6x6 windows are strided views whose
 channel runs are contiguous; transformed maps are ``(36, P, C)`` with ``P = B * tiles``, so a convolution
 reading channels ``[c0, c1)`` of a densely connected block is one batched product on a column slice (no
-copy, no concatenation).
+concatenation; oneDNN copies the strided slice before its products, ``torch.bmm`` reads it in place).
 
-The 36 products are ``batched_product``: ``torch.bmm`` (MKL), or on AMD CPUs with AVX-512 oneDNN's matrix product,
-one window position at a time (MKL runs AVX2 code there).
+The 36 products are ``products.batched_product`` and the transforms' products ``products.matmul``: torch's (MKL), or on
+AMD CPUs with AVX-512 oneDNN's (MKL runs AVX2 code there).
 
 Only the matching network's CPU path uses this (``PWCDCNet`` with ``fast=True``, gradients off, no autocast):
 oneDNN has no Winograd kernels for these CPUs, while cuDNN picks its own on a GPU, and in bf16 the transforms'
@@ -22,12 +22,9 @@ rounding error would be too large.
 """
 from __future__ import annotations
 
-import contextlib
-from typing import Callable, Iterator, Optional, Tuple
-
 import torch
 
-from ..cpuinfo import cpu_info
+from .products import batched_product, matmul
 
 TILE = 4
 """Output tile side of F(4x4, 3x3)."""
@@ -72,8 +69,17 @@ def tiles(size: int) -> int:
 
 
 def padded_buffer(batch: int, height: int, width: int, channels: int, like: torch.Tensor) -> torch.Tensor:
-    """Zeroed channels-last buffer ``(B, 4*ceil(H/4) + 2, 4*ceil(W/4) + 2, C)`` for an ``H x W`` map at offset (1, 1)."""
-    return like.new_zeros((batch, TILE * tiles(height) + 2, TILE * tiles(width) + 2, channels))
+    """Channels-last buffer ``(B, 4*ceil(H/4) + 2, 4*ceil(W/4) + 2, C)`` for an ``H x W`` map at offset (1, 1).
+
+    Everything outside the map is zero; the ``H x W`` interior is left uninitialised, for the caller to write in full
+    (zeroing the whole buffer cost ~7 ms a pair at level 2, which the interior's writes then overwrite).
+    """
+    buffer = like.new_empty((batch, TILE * tiles(height) + 2, TILE * tiles(width) + 2, channels))
+    buffer[:, 0].zero_()
+    buffer[:, height + 1 :].zero_()
+    buffer[:, 1 : height + 1, 0].zero_()
+    buffer[:, 1 : height + 1, width + 1 :].zero_()
+    return buffer
 
 
 def transform_weight(weight: torch.Tensor) -> torch.Tensor:
@@ -81,79 +87,13 @@ def transform_weight(weight: torch.Tensor) -> torch.Tensor:
 
     The result is the transposed view of a contiguous ``(36, K, C)`` tensor: ``torch.bmm`` takes it as MKL's
     transposed operand (as fast as a contiguous one on session 12's AMD EPYC; not compared on Intel CPUs), and oneDNN's
-    product (``batched_product``) takes each ``(K, C)`` matrix without a copy."""
+    product (``products.batched_product``) takes each ``(K, C)`` matrix without a copy."""
     if weight.dim() != 4 or weight.shape[2:] != (3, 3):
         raise ValueError(f"Winograd F(4x4, 3x3) needs (K, C, 3, 3) kernels, got {tuple(weight.shape)}")
     k, c = weight.shape[:2]
     g = _KERNEL_TRANSFORM.to(weight.device)
     u = g @ weight.detach().to(torch.float64).reshape(k * c, 9).T  # (36, K*C)
     return u.to(weight.dtype).reshape(36, k, c).transpose(1, 2)
-
-
-def _onednn_linear() -> Optional[Callable[..., torch.Tensor]]:
-    """oneDNN's matrix product (``torch.ops.mkldnn._linear_pointwise``, the op torch's own compiler emits for fp32
-    linear layers on the CPU), or None where this torch build lacks it or it fails a tiny trial product (a private op:
-    a torch release that changes it falls back to ``torch.bmm`` instead of failing at the first frame)."""
-    if not torch.backends.mkldnn.is_available():
-        return None
-    try:
-        op = torch.ops.mkldnn._linear_pointwise
-        x, w = torch.arange(6.0).reshape(2, 3), torch.arange(12.0).reshape(4, 3)  # y = x @ w.T
-        if not torch.equal(op(x, w, None, "none", [], ""), x @ w.T):
-            return None
-    except Exception:  # noqa: BLE001 - any failure of the private op means: not usable here
-        return None
-    return op  # type: ignore[no-any-return]
-
-
-def _amd_avx512_cpu(cpuinfo: str = "/proc/cpuinfo") -> bool:
-    """Whether this is an AMD x86 CPU with AVX-512 (``vendor_id`` and ``flags`` of ``cpuinfo``; False where that
-    file cannot be read)."""
-    cpu = cpu_info(cpuinfo)
-    return cpu.vendor == "AuthenticAMD" and "avx512f" in cpu.flags
-
-
-_ONEDNN_LINEAR = _onednn_linear()
-use_onednn_products = _ONEDNN_LINEAR is not None and _amd_avx512_cpu()
-"""Whether ``batched_product`` runs oneDNN's matrix product instead of ``torch.bmm``: on AMD CPUs with AVX-512, when
-torch has the op. torch's ``bmm`` is MKL's GEMM, which runs AVX2 code on AMD CPUs (AVX-512 on Intel ones), while
-oneDNN uses AVX-512 there: on a 2-core AMD EPYC, oneDNN did the largest product 1.7-1.8x faster, and the optimised
-official network's pair took 11-14 % less time (docs/speed_history.md, session 12). Elsewhere ``bmm`` stays: on Intel CPUs
-and AVX2-only AMD ones the two were not compared. A module-level switch, also for tests and comparisons."""
-
-
-@contextlib.contextmanager
-def bmm_products() -> Iterator[None]:
-    """Within it, ``batched_product`` runs ``torch.bmm`` whatever ``use_onednn_products`` says; the setting is
-    restored on exit (the benchmark's ``official-optimised-bmm`` case and its FLOP count)."""
-    global use_onednn_products
-    saved, use_onednn_products = use_onednn_products, False
-    try:
-        yield
-    finally:
-        use_onednn_products = saved
-
-
-def batched_product(transformed: torch.Tensor, kernels: torch.Tensor) -> torch.Tensor:
-    """The 36 products ``(36, P, C) x (36, C, K) -> (36, P, K)`` of a Winograd convolution.
-
-    ``transformed`` may be a column slice of a wider transformed map (its rows strided). fp32 CPU tensors without
-    gradients go through oneDNN's matrix product, one window position at a time (``use_onednn_products``; it copies
-    a strided slice before each product), anything else through ``torch.bmm`` (oneDNN's op has no autograd); the two
-    agree to fp32 rounding (~1e-6 relative).
-    """
-    if (
-        _ONEDNN_LINEAR is None
-        or not use_onednn_products
-        or transformed.device.type != "cpu"
-        or transformed.dtype != torch.float32
-        or (torch.is_grad_enabled() and (transformed.requires_grad or kernels.requires_grad))
-    ):
-        return torch.bmm(transformed, kernels)
-    out = transformed.new_empty((transformed.shape[0], transformed.shape[1], kernels.shape[2]))
-    for window in range(transformed.shape[0]):
-        out[window] = _ONEDNN_LINEAR(transformed[window], kernels[window].t(), None, "none", [], "")
-    return out
 
 
 def transform_input(buffer: torch.Tensor, out: torch.Tensor, rows_per_step: int = 2) -> None:
@@ -173,7 +113,7 @@ def transform_input(buffer: torch.Tensor, out: torch.Tensor, rows_per_step: int 
     out_tiles = out.view(WINDOW * WINDOW, b, th, tw, c)
     for a0 in range(0, th, rows_per_step):
         a1 = min(th, a0 + rows_per_step)
-        transformed = torch.mm(transform, windows[:, :, :, a0:a1].reshape(WINDOW * WINDOW, -1))
+        transformed = matmul(transform, windows[:, :, :, a0:a1].reshape(WINDOW * WINDOW, -1))
         out_tiles[:, :, a0:a1].copy_(transformed.view(WINDOW * WINDOW, b, a1 - a0, tw, c))
 
 
@@ -185,7 +125,7 @@ def transform_output(products: torch.Tensor, bias: torch.Tensor, out: torch.Tens
     """
     *lead, h, w, k = out.shape
     th, tw = tiles(h), tiles(w)
-    y = torch.mm(_OUTPUT_TRANSFORM.to(products), products.reshape(WINDOW * WINDOW, -1))
+    y = matmul(_OUTPUT_TRANSFORM.to(products), products.reshape(WINDOW * WINDOW, -1))
     n = len(lead)
     # (u, v, *lead, ty, tx, K) -> (*lead, ty, u, tx, v, K): output pixel (4 ty + u, 4 tx + v).
     y = y.view(TILE, TILE, *lead, th, tw, k).permute(*range(2, n + 2), n + 2, 0, n + 3, 1, n + 4)
