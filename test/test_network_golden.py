@@ -118,12 +118,17 @@ def test_batched_forward_equals_single(golden_model):
     torch.testing.assert_close(both[1:], single, rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.parametrize("onednn", [True, False], ids=["onednn-products", "torch-products"])
+@pytest.mark.parametrize("batch", [1, 2])
 @pytest.mark.parametrize("dilation", [1, 4])
-def test_few_output_convolutions_equal_torch(dilation):
+def test_few_output_convolutions_equal_torch(dilation: int, batch: int, onednn: bool, monkeypatch: pytest.MonkeyPatch):
     from tartanvo_ros.network.fastops import conv3x3_few_outputs, conv_transpose4x4s2_few_outputs
 
+    if onednn and products.ONEDNN_LINEAR is None:
+        pytest.skip("this torch build has no oneDNN linear op")
+    monkeypatch.setattr(products, "use_onednn_products", onednn)
     gen = torch.Generator().manual_seed(1)
-    x = torch.randn(2, 37, 9, 13, generator=gen)
+    x = torch.randn(batch, 37, 9, 13, generator=gen)
     w = torch.randn(2, 37, 3, 3, generator=gen)
     b = torch.randn(2, generator=gen)
     expected = torch.nn.functional.conv2d(x, w, b, padding=dilation, dilation=dilation)

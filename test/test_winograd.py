@@ -60,7 +60,11 @@ def test_transform_input_step_size_does_not_change_results():
     assert torch.equal(out[0], out[1]) and torch.equal(out[0], out[2])
 
 
-def test_few_output_convolutions_on_padded_buffers_equal_torch():
+@pytest.mark.parametrize("onednn", [True, False], ids=["onednn-products", "torch-products"])
+def test_few_output_convolutions_on_padded_buffers_equal_torch(onednn: bool, monkeypatch: pytest.MonkeyPatch):
+    if onednn and products.ONEDNN_LINEAR is None:
+        pytest.skip("this torch build has no oneDNN linear op")
+    monkeypatch.setattr(products, "use_onednn_products", onednn)
     gen = torch.Generator().manual_seed(3)
     x = torch.randn(2, 37, 9, 13, generator=gen)
     buffer = winograd.padded_buffer(2, 9, 13, 37, x)

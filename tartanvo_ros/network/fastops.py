@@ -16,6 +16,8 @@ from .products import matmul
 
 def _per_image(weights: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     """``weights @ x[i]`` for every image: ``(R, C)`` and ``(B, C, N)`` -> ``(B, R, N)``."""
+    if x.shape[0] == 1:
+        return matmul(weights, x[0]).unsqueeze(0)
     return torch.stack([matmul(weights, image) for image in x.unbind(0)])
 
 
