@@ -10,9 +10,10 @@ sequence of ``torch.cat`` and layers) and the optimised one used by default for 
 each densely connected block is one preallocated buffer that every convolution reads a contiguous
 channel slice of and writes its output into, so nothing is concatenated; LeakyReLU in place; the
 2-channel flow/feature predictors as single matrix products, see ``fastops``). For fp32 inference on the
-CPU (gradients off, no autocast) the dense blocks of levels 2-3 and the context network, ~90 % of the
-FLOPs, run as Winograd F(4x4, 3x3) convolutions in channels-last buffers (``winograd``): 4x fewer
-multiplications, ~1e-5 relative rounding error. With gradients enabled ``decode`` always runs the plain port (the
+CPU (gradients off, no autocast) the dense blocks of levels 2-3 and the context network's first layer, ~73 % of
+the FLOPs, run as Winograd F(4x4, 3x3) convolutions in channels-last buffers (``winograd``): 4x fewer
+multiplications, ~1e-5 relative rounding error; the context network's dilated layers run as oneDNN's direct
+convolutions on the channels-last map. With gradients enabled ``decode`` always runs the plain port (the
 optimised one writes into buffers that autograd has saved for the backward pass).
 
 Output: flow at 1/4 of the input resolution, in the network's normalised units (pixels of the
@@ -47,7 +48,8 @@ CorrelationFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 _ENCODER_CHANNELS = (16, 32, 64, 96, 128, 196)
 _DENSE_CHANNELS = (128, 128, 96, 64, 32)
 WINOGRAD_LEVELS = (2, 3)
-"""Levels whose dense blocks (and, at level 2, the context network) run as Winograd convolutions on the CPU.
+"""Levels whose dense blocks (and, at level 2, the context network's first layer) run as Winograd convolutions on
+the CPU.
 
 Coarser levels are too small for the transforms to pay off (level 4 is ~3 % of the FLOPs)."""
 # Upsampled flow from level l+1 is in units of flow_norm / 4 at 1/4 resolution; scale to level l pixels.
@@ -256,17 +258,21 @@ class PWCDCNet(DerivedWeights):
         return buf, (transformed if transform_all else None)
 
     def _context_winograd(self, buf: torch.Tensor, transformed: torch.Tensor, h: int, w: int) -> torch.Tensor:
-        """``dc_conv1..6`` on the level-2 block output (its transformed windows reused by ``dc_conv1``), NCHW result."""
+        """``dc_conv1..6`` on the level-2 block output, NCHW result.
+
+        ``dc_conv1`` is a Winograd convolution on the block's transformed windows (it needs no transform of its own);
+        ``dc_conv2..6`` are oneDNN's direct convolutions on the channels-last map. As Winograd convolutions (the
+        dilated ones on interleaved sub-images) they took 1.1-3x as long: their transforms and the sub-images'
+        borders cost more than the 4x fewer multiplications saved (docs/speed_history.md, session 15)."""
         b = buf.shape[0]
         kernels, bias = self._winograd_weight("dc_conv1")
         x = buf.new_empty((b, h, w, kernels.shape[2]))
         winograd.transform_output(products.batched_product(transformed, kernels), bias, x)
         F.leaky_relu(x, 0.1, inplace=True)
+        x = x.permute(0, 3, 1, 2)  # NCHW view of channels-last memory: oneDNN keeps that format layer to layer
         for i in range(2, 7):
-            kernels, bias = self._winograd_weight(f"dc_conv{i}")
-            dilation = getattr(self, f"dc_conv{i}")[0].dilation[0]
-            x = F.leaky_relu(winograd.conv3x3(x, kernels, bias, dilation), 0.1, inplace=True)
-        return x.permute(0, 3, 1, 2).contiguous()
+            x = self._leaky_conv(f"dc_conv{i}", x)
+        return x.contiguous()
 
     def _leaky_conv(self, name: str, x: torch.Tensor) -> torch.Tensor:
         conv = getattr(self, name)[0]
