@@ -8,7 +8,8 @@ its peak RSS is its own. Cases:
 - ``official-optimised``: the same network streaming (each frame encoded once, the previous frame's
   pyramid cached), matmul-based correlation, the concatenation-free decoder with the 2-channel
   predictors as matrix products (``PWCDCNet.fast``) and Winograd F(4x4, 3x3) convolutions for the
-  dense blocks of levels 2-3 and the context network (``PWCDCNet.winograd``), ``inference_mode``, freed
+  dense blocks of levels 2-3 and the context network's first layer (its other layers too unless
+  ``pwcnet.DIRECT_DILATED_CONTEXT``; ``PWCDCNet.winograd``), ``inference_mode``, freed
   memory kept by the allocator (``runtime.keep_freed_memory``, as in the node; the plain case runs with
   the default allocator).
   With ONNX Runtime installed it runs the pose network and the per-frame encoder there, as ``VOSession`` does by

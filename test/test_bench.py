@@ -173,6 +173,8 @@ def test_the_flop_count_sees_the_onednn_products(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setattr(products, "use_onednn_products", True)
     transformed, kernels = torch.randn(36, 10, 4), torch.randn(36, 4, 3)
     assert bench._count_gflop(lambda: products.batched_product(transformed, kernels)) * 1e9 == 2 * 36 * 10 * 4 * 3
+    a, b = torch.randn(16, 36), torch.randn(36, 50)  # a transform's product
+    assert bench._count_gflop(lambda: products.matmul(a, b)) * 1e9 == 2 * 16 * 36 * 50
     assert products.use_onednn_products is True
 
 

@@ -33,6 +33,8 @@ def test_the_streaming_path_runs_on_the_device_without_host_tensors(model_on_met
     def no_winograd(*args: object, **kwargs: object) -> None:
         raise AssertionError("the Winograd convolutions are the CPU's; a GPU runs cuDNN's")
 
+    monkeypatch.setattr(products, "use_onednn_products", True)  # as on an AMD host: the device still decides
+    monkeypatch.setattr(winograd, "conv3x3", no_winograd)
     monkeypatch.setattr(winograd, "transform_input", no_winograd)
     monkeypatch.setattr(products, "batched_product", no_winograd)
     im1, im2, layer = _inputs()

@@ -14,7 +14,7 @@ from golden import (
     rel_error,
 )
 
-from tartanvo_ros.network import VONet, correlation, correlation_reference, products, winograd
+from tartanvo_ros.network import VONet, correlation, correlation_reference, products, pwcnet
 from tartanvo_ros.network.pwcnet import warp
 
 
@@ -73,14 +73,16 @@ def test_posenet_golden(golden_model):
 @pytest.mark.parametrize(
     "fast, onednn",
     [(True, True), (True, False), (False, False)],
-    ids=["optimised-decoder-onednn-products", "optimised-decoder-bmm-products", "plain-decoder"],
+    ids=["optimised-decoder-onednn-products", "optimised-decoder-torch-products", "plain-decoder"],
 )
 def test_full_network_golden(golden_model, golden_inputs, fast, onednn, monkeypatch):
-    """Every path we ship reproduces the golden outputs: the optimised decoder with its Winograd products through
-    oneDNN (AMD CPUs with AVX-512) or torch.bmm (elsewhere), and the plain decoder."""
+    """Every path we ship reproduces the golden outputs: the optimised decoder as on AMD CPUs with AVX-512 (products
+    through oneDNN, the context network's dilated layers direct) and as elsewhere (torch's products, Winograd context
+    layers), and the plain decoder."""
     if onednn and products.ONEDNN_LINEAR is None:
         pytest.skip("this torch build has no oneDNN linear op")
     monkeypatch.setattr(products, "use_onednn_products", onednn)
+    monkeypatch.setattr(pwcnet, "DIRECT_DILATED_CONTEXT", onednn)
     golden_model.flowNet.fast = fast
     try:
         with torch.inference_mode():

@@ -24,38 +24,34 @@ def test_one_dimensional_transforms_compute_a_valid_correlation_exactly():
     torch.testing.assert_close(actual, expected, rtol=0, atol=1e-12)
 
 
-def _winograd_conv3x3(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-    """``F.conv2d(x, weight, bias, padding=1)`` on a channels-last ``(B, H, W, C)`` map, composed of the steps the
-    dense blocks run: zero-bordered buffer, input transform, the 36 products, output transform."""
-    b, h, w, c = x.shape
-    buffer = winograd.padded_buffer(b, h, w, c, x)
-    buffer[:, 1 : h + 1, 1 : w + 1] = x
-    transformed = x.new_empty((36, b * winograd.tiles(h) * winograd.tiles(w), c))
-    winograd.transform_input(buffer, transformed)
-    out = x.new_empty((b, h, w, weight.shape[0]))
-    winograd.transform_output(products.batched_product(transformed, winograd.transform_weight(weight)), bias, out)
-    return out
-
-
+@pytest.mark.parametrize("onednn", [True, False], ids=["onednn-products", "torch-products"])
 @pytest.mark.parametrize(
-    "shape", [(1, 5, 8, 12), (2, 7, 9, 13), (1, 3, 1, 1), (2, 6, 14, 21)], ids=["tiles", "ragged-batched", "one-pixel", "ragged"]
+    ("shape", "dilation"),
+    [((1, 5, 8, 12), 1), ((2, 7, 9, 13), 1), ((1, 3, 1, 1), 1), ((2, 6, 16, 24), 2), ((1, 4, 16, 32), 4), ((1, 3, 14, 20), 2)],
+    ids=["tiles", "ragged-batched", "one-pixel", "dilated-2", "dilated-4", "dilated-ragged"],
 )
-def test_winograd_convolution_equals_conv2d(shape):
+def test_conv3x3_equals_conv2d(shape, dilation, onednn: bool, monkeypatch: pytest.MonkeyPatch):
+    if onednn and products.ONEDNN_LINEAR is None:
+        pytest.skip("this torch build has no oneDNN linear op")
+    monkeypatch.setattr(products, "use_onednn_products", onednn)
     gen = torch.Generator().manual_seed(1)
     b, c, h, w = shape
     x = torch.randn(b, c, h, w, generator=gen, dtype=torch.float64).permute(0, 2, 3, 1)  # channels-last view
     weight = torch.randn(11, c, 3, 3, generator=gen, dtype=torch.float64)
     bias = torch.randn(11, generator=gen, dtype=torch.float64)
-    expected = F.conv2d(x.permute(0, 3, 1, 2), weight, bias, padding=1).permute(0, 2, 3, 1)
-    # float64: the algorithm is exact up to rounding; float32: the rounding error stays ~1e-5 of the output range.
-    torch.testing.assert_close(_winograd_conv3x3(x, weight, bias), expected, rtol=0, atol=1e-10)
-    actual32 = _winograd_conv3x3(x.float(), weight.float(), bias.float())
+    expected = F.conv2d(x.permute(0, 3, 1, 2), weight, bias, padding=dilation, dilation=dilation).permute(0, 2, 3, 1)
+    # float64 (torch's products): exact up to rounding; float32: the rounding error stays ~1e-5 of the output range.
+    actual = winograd.conv3x3(x, winograd.transform_weight(weight), bias, dilation)
+    torch.testing.assert_close(actual, expected, rtol=0, atol=1e-10)
+    actual32 = winograd.conv3x3(x.float(), winograd.transform_weight(weight.float()), bias.float(), dilation)
     assert _rel(actual32.double(), expected) < 1e-4
 
 
-def test_transform_weight_rejects_other_kernels():
+def test_conv3x3_rejects_what_it_cannot_compute():
     with pytest.raises(ValueError, match="3x3"):
         winograd.transform_weight(torch.zeros(4, 2, 5, 5))
+    with pytest.raises(ValueError, match="sub-images"):
+        winograd.conv3x3(torch.zeros(1, 9, 8, 2), winograd.transform_weight(torch.zeros(3, 2, 3, 3)), torch.zeros(3), 2)
 
 
 def test_transform_input_step_size_does_not_change_results():
@@ -103,13 +99,31 @@ def _decode(net: PWCDCNet, im1: torch.Tensor, im2: torch.Tensor, winograd: bool)
         return net.decode(net.encode(im1), net.encode(im2))
 
 
-@pytest.mark.parametrize("onednn", [True, False], ids=["onednn-products", "bmm-products"])
-def test_winograd_decoder_equals_the_direct_one(onednn: bool, monkeypatch: pytest.MonkeyPatch):
-    """Levels 2-3 dense blocks and the context network as Winograd convolutions, batched, within 1e-4 relative,
-    with the 36 products through oneDNN or through torch.bmm."""
+def _dirty_interiors(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make ``padded_buffer`` fill the interior it leaves to its caller with NaN, as reused memory may hold anything
+    (in the test process large buffers come zeroed from the kernel): a caller that leaves part of it unwritten
+    then fails the comparison."""
+    plain = winograd.padded_buffer
+
+    def dirty(batch: int, height: int, width: int, channels: int, like: torch.Tensor) -> torch.Tensor:
+        buffer = plain(batch, height, width, channels, like)
+        buffer[:, 1 : height + 1, 1 : width + 1] = float("nan")
+        return buffer
+
+    monkeypatch.setattr(winograd, "padded_buffer", dirty)
+
+
+@pytest.mark.parametrize("direct_context", [True, False], ids=["direct-context", "winograd-context"])
+@pytest.mark.parametrize("onednn", [True, False], ids=["onednn-products", "torch-products"])
+def test_winograd_decoder_equals_the_direct_one(onednn: bool, direct_context: bool, monkeypatch: pytest.MonkeyPatch):
+    """Levels 2-3 dense blocks and the context network's first layer (and, unless ``DIRECT_DILATED_CONTEXT``, its
+    other layers) as Winograd convolutions, batched, within 1e-4 relative of the direct decoder, with the products
+    through oneDNN or through torch's, in buffers whose interiors start as NaN."""
     if onednn and products.ONEDNN_LINEAR is None:
         pytest.skip("this torch build has no oneDNN linear op")
     monkeypatch.setattr(products, "use_onednn_products", onednn)
+    monkeypatch.setattr(pwcnet, "DIRECT_DILATED_CONTEXT", direct_context)
+    _dirty_interiors(monkeypatch)
     net = _random_net(4)
     gen = torch.Generator().manual_seed(5)
     im1 = torch.rand(2, 3, 128, 192, generator=gen)

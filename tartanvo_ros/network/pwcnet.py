@@ -12,8 +12,8 @@ channel slice of and writes its output into, so nothing is concatenated; LeakyRe
 2-channel flow/feature predictors as single matrix products, see ``fastops``). For fp32 inference on the
 CPU (gradients off, no autocast) the dense blocks of levels 2-3 and the context network's first layer, ~73 % of
 the FLOPs, run as Winograd F(4x4, 3x3) convolutions in channels-last buffers (``winograd``): 4x fewer
-multiplications, ~1e-5 relative rounding error; the context network's dilated layers run as oneDNN's direct
-convolutions on the channels-last map. With gradients enabled ``decode`` always runs the plain port (the
+multiplications, ~1e-5 relative rounding error; the context network's other layers (~16 %) as oneDNN's direct
+convolutions on the channels-last map or as Winograd ones too (``DIRECT_DILATED_CONTEXT``). With gradients enabled ``decode`` always runs the plain port (the
 optimised one writes into buffers that autograd has saved for the backward pass).
 
 Output: flow at 1/4 of the input resolution, in the network's normalised units (pixels of the
@@ -52,6 +52,15 @@ WINOGRAD_LEVELS = (2, 3)
 the CPU.
 
 Coarser levels are too small for the transforms to pay off (level 4 is ~3 % of the FLOPs)."""
+DIRECT_DILATED_CONTEXT = products.use_onednn_products
+"""Whether the context network's ``dc_conv2..6`` run as oneDNN's direct convolutions on the channels-last map (True) or
+as Winograd convolutions, the dilated ones on interleaved sub-images (False), in the CPU's Winograd path.
+
+On the AMD EPYC host of sessions 12-15 (AVX-512; oneDNN's direct convolution at ~420 GFLOP/s) the direct ones took
+0.3-0.9x the Winograd ones' time per layer, a pair 1.01-1.07x less in lock step (docs/speed_history.md, session 15). The
+Winograd ones were part of the measured gain on the Intel host of sessions 1-11 and were not compared on AVX2 CPUs,
+where compute-bound direct convolutions lose more than the memory-bound transforms; so the direct ones are chosen with
+the same CPU test as ``products.use_onednn_products`` (AMD with AVX-512). A module-level switch, also for tests."""
 # Upsampled flow from level l+1 is in units of flow_norm / 4 at 1/4 resolution; scale to level l pixels.
 _WARP_SCALE = {5: 0.625, 4: 1.25, 3: 2.5, 2: 5.0}
 
@@ -261,18 +270,23 @@ class PWCDCNet(DerivedWeights):
         """``dc_conv1..6`` on the level-2 block output, NCHW result.
 
         ``dc_conv1`` is a Winograd convolution on the block's transformed windows (it needs no transform of its own);
-        ``dc_conv2..6`` are oneDNN's direct convolutions on the channels-last map. As Winograd convolutions (the
-        dilated ones on interleaved sub-images) they took 1.1-3x as long: their transforms and the sub-images'
-        borders cost more than the 4x fewer multiplications saved (docs/speed_history.md, session 15)."""
+        ``dc_conv2..6`` are oneDNN's direct convolutions on the channels-last map or Winograd ones
+        (``DIRECT_DILATED_CONTEXT``)."""
         b = buf.shape[0]
         kernels, bias = self._winograd_weight("dc_conv1")
         x = buf.new_empty((b, h, w, kernels.shape[2]))
         winograd.transform_output(products.batched_product(transformed, kernels), bias, x)
         F.leaky_relu(x, 0.1, inplace=True)
-        x = x.permute(0, 3, 1, 2)  # NCHW view of channels-last memory: oneDNN keeps that format layer to layer
+        if DIRECT_DILATED_CONTEXT:
+            x = x.permute(0, 3, 1, 2)  # NCHW view of channels-last memory: oneDNN keeps that format layer to layer
+            for i in range(2, 7):
+                x = self._leaky_conv(f"dc_conv{i}", x)
+            return x.contiguous()
         for i in range(2, 7):
-            x = self._leaky_conv(f"dc_conv{i}", x)
-        return x.contiguous()
+            kernels, bias = self._winograd_weight(f"dc_conv{i}")
+            dilation = getattr(self, f"dc_conv{i}")[0].dilation[0]
+            x = F.leaky_relu(winograd.conv3x3(x, kernels, bias, dilation), 0.1, inplace=True)
+        return x.permute(0, 3, 1, 2).contiguous()
 
     def _leaky_conv(self, name: str, x: torch.Tensor) -> torch.Tensor:
         conv = getattr(self, name)[0]

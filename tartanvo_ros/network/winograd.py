@@ -120,7 +120,7 @@ def transform_input(buffer: torch.Tensor, out: torch.Tensor, rows_per_step: int 
 def transform_output(products: torch.Tensor, bias: torch.Tensor, out: torch.Tensor) -> None:
     """Output tiles ``A^T m A`` of the products ``(36, P, K)`` plus ``bias``, written into ``out`` (*lead, H, W, K).
 
-    ``out`` may be any strided view (e.g. a channel slice of a buffer's interior);
+    ``out`` may be any strided view (a channel slice of a buffer's interior, a permuted sub-image view);
     ``P = prod(lead) * ceil(H/4) * ceil(W/4)``, tiles beyond ``H x W`` are dropped.
     """
     *lead, h, w, k = out.shape
@@ -133,3 +133,29 @@ def transform_output(products: torch.Tensor, bias: torch.Tensor, out: torch.Tens
         torch.add(y, bias, out=out.unflatten(n, (th, TILE)).unflatten(n + 2, (tw, TILE)))
     else:
         out.copy_(y.reshape(*lead, TILE * th, TILE * tw, k)[..., :h, :w, :] + bias)
+
+
+def conv3x3(x: torch.Tensor, weight_t: torch.Tensor, bias: torch.Tensor, dilation: int = 1) -> torch.Tensor:
+    """``F.conv2d(x, w, bias, padding=dilation, dilation=dilation)`` on a channels-last map ``(B, H, W, C)``.
+
+    ``weight_t`` is ``transform_weight(w)``. A dilated convolution is the undilated one on each of the
+    ``dilation**2`` interleaved sub-images, which are batched; ``H`` and ``W`` must then be multiples of ``dilation``.
+    Returns a contiguous ``(B, H, W, K)`` map without activation.
+    """
+    b, h, w, c = x.shape
+    d = dilation
+    if h % d or w % d:
+        raise ValueError(f"a {h}x{w} map cannot be split into {d}x{d} sub-images for a dilated Winograd convolution")
+    sh, sw = h // d, w // d
+    buffer = padded_buffer(b * d * d, sh, sw, c, x)
+    # Sub-image (ry, rx) holds pixels (d * sy + ry, d * sx + rx); d = 1 is the map itself.
+    buffer.view(b, d, d, *buffer.shape[1:])[:, :, :, 1 : sh + 1, 1 : sw + 1] = x.reshape(b, sh, d, sw, d, c).permute(
+        0, 2, 4, 1, 3, 5
+    )
+    th, tw = tiles(sh), tiles(sw)
+    transformed = x.new_empty((WINDOW * WINDOW, b * d * d * th * tw, c))
+    transform_input(buffer, transformed)
+    k = weight_t.shape[2]
+    out = x.new_empty((b, h, w, k))
+    transform_output(batched_product(transformed, weight_t), bias, out.view(b, sh, d, sw, d, k).permute(0, 2, 4, 1, 3, 5))
+    return out
