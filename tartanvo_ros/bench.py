@@ -711,8 +711,10 @@ def main(argv: "List[str] | None" = None) -> int:
         print(
             f"the same frames through VOSession.process in this process, paced at {node_result['rate_hz']:.0f} Hz as the "
             f"node gets them (no DDS): p50 {node_result['paced_compute_ms_p50']:.1f} ms, p99 "
-            f"{node_result['paced_compute_ms_p99']:.1f} ms; the node's p50 latency is "
-            f"{node_result['latency_ms_p50'] - node_result['paced_compute_ms_p50']:.1f} ms above it; host steal "
+            f"{node_result['paced_compute_ms_p99']:.1f} ms (p99 = {node_result['paced_p99_over_compute']:.2f}x the "
+            f"back-to-back compute); the node's p50 latency is "
+            f"{node_result['latency_ms_p50'] - node_result['paced_compute_ms_p50']:.1f} ms above it, its p99 "
+            f"{node_result['p99_over_paced_p99']:.2f}x the paced p99; host steal "
             f"{_percent(node_result['host_steal_pct'])} during the node's stream, "
             f"{_percent(node_result['paced_host_steal_pct'])} during the paced compute"
         )

@@ -10,7 +10,8 @@ the node's threads, measured before the node starts and again after it stopped (
 uses their mean), and the node's own mean inference time (``inference_ms_mean`` of its ``/diagnostics``, last 50
 frames, paced at ``rate_hz`` beside DDS). A third reference tells the node's own cost from the compute's: the same
 frames through ``VOSession.process`` in this process once more, paced at ``rate_hz`` as the node gets them, without
-DDS (``paced_compute_ms_p50`` / ``_p99``; it adds ``frames / rate_hz`` seconds to the run). The host's steal time
+DDS (``paced_compute_ms_p50`` / ``_p99``; it adds ``frames / rate_hz`` seconds to the run): the target's ratio splits
+into the paced compute's own p99 over the back-to-back compute (``latency_split``). The host's steal time
 during the stream and during the paced reference (``host_steal_pct``, ``paced_host_steal_pct``; ``cpuinfo``) tells
 a run on a busy virtual-machine host from one on a quiet host.
 
@@ -31,6 +32,21 @@ import numpy as np
 from .cpuinfo import cpu_times, steal_percent
 
 DOMAIN_ID = "41"
+
+
+def latency_split(latency_p99_ms: float, compute_ms: float, paced_p99_ms: float) -> Dict[str, float]:
+    """The target's ratio, the node's p99 latency over the back-to-back compute (``p99_over_compute``), as the product
+    of the compute's own p99 when paced at the camera rate over the back-to-back compute (``paced_p99_over_compute``:
+    what the host does to the compute between frames, without the node or DDS) and the node's p99 over that
+    (``p99_over_paced_p99``: what the node and DDS add). Times in ms; NaN where a time is missing or not positive."""
+    def ratio(a: float, b: float) -> float:
+        return a / b if np.isfinite(a) and np.isfinite(b) and a > 0 and b > 0 else float("nan")
+
+    return {
+        "p99_over_compute": ratio(latency_p99_ms, compute_ms),
+        "paced_p99_over_compute": ratio(paced_p99_ms, compute_ms),
+        "p99_over_paced_p99": ratio(latency_p99_ms, paced_p99_ms),
+    }
 
 
 def _peak_rss_mb(pid: int) -> Optional[float]:
@@ -148,21 +164,23 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
     paced = _pipeline_compute_times_ms(gray, k, model, period_s=1.0 / rate_hz)[warmup:]
     paced_steal = steal_percent(steal_before, cpu_times())
     ms = np.array(latencies[warmup:]) * 1e3
+    p99 = float(np.percentile(ms, 99)) if len(ms) else float("nan")
+    paced_p99 = float(np.percentile(paced, 99)) if paced else float("nan")
     return {
         "frames_published": frames,
         "odometry_received": len(latencies),
         "latency_ms_p50": float(np.percentile(ms, 50)) if len(ms) else float("nan"),
-        "latency_ms_p99": float(np.percentile(ms, 99)) if len(ms) else float("nan"),
+        "latency_ms_p99": p99,
         "node_peak_rss_mb": rss,
         "rate_hz": rate_hz,
         "pipeline_compute_ms_median": compute_ms,
         "pipeline_compute_ms_before_after": [compute_before_ms, compute_after_ms],
         "latency_samples": int(len(ms)),
-        "p99_over_compute": float(np.percentile(ms, 99)) / compute_ms if len(ms) else float("nan"),
+        **latency_split(p99, compute_ms, paced_p99),
         "node_inference_ms_mean": node_inference[-1] if node_inference else float("nan"),
-        "p99_over_node_inference": float(np.percentile(ms, 99)) / node_inference[-1] if len(ms) and node_inference else float("nan"),
+        "p99_over_node_inference": p99 / node_inference[-1] if len(ms) and node_inference else float("nan"),
         "paced_compute_ms_p50": float(np.percentile(paced, 50)) if paced else float("nan"),
-        "paced_compute_ms_p99": float(np.percentile(paced, 99)) if paced else float("nan"),
+        "paced_compute_ms_p99": paced_p99,
         "host_steal_pct": stream_steal,
         "paced_host_steal_pct": paced_steal,
     }

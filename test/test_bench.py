@@ -219,3 +219,16 @@ def test_the_machine_line_names_the_cpu_and_its_simd_flags(tmp_path) -> None:
     assert line.startswith("AMD EPYC (avx2 avx512f), ") and "matrix products: " in line
     info.write_text("processor\t: 0\nmodel name\t: Old CPU\nflags\t\t: fpu sse\n")
     assert bench.machine_description(str(info)).startswith("Old CPU (no AVX2), ")
+
+
+def test_the_node_latency_ratio_splits_into_the_paced_compute_and_the_node() -> None:
+    """p99 / compute = (paced p99 / compute) x (p99 / paced p99); a missing or zero time gives NaN, not an error."""
+    import math
+
+    from tartanvo_ros.bench_node import latency_split
+
+    split = latency_split(30.0, 12.0, 24.0)
+    assert split == {"p99_over_compute": 2.5, "paced_p99_over_compute": 2.0, "p99_over_paced_p99": 1.25}
+    assert math.isclose(split["paced_p99_over_compute"] * split["p99_over_paced_p99"], split["p99_over_compute"])
+    empty = latency_split(float("nan"), 12.0, 0.0)
+    assert all(math.isnan(v) for v in empty.values())
