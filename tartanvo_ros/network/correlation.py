@@ -11,8 +11,10 @@ import torch
 import torch.nn.functional as F
 
 MAX_DISPLACEMENT = 4
-CORRELATION_TILE = 32
-"""Columns per tile of the matmul-based correlation (a speed setting; results do not depend on it)."""
+CORRELATION_TILE = 16
+"""Columns per tile of the matmul-based correlation (a speed setting; results do not depend on it). Each tile's
+product also computes ``2d`` columns that are thrown away, so small tiles waste less: 16 made a pair of the official
+network 1.04-1.06x faster than 32 in lock step on a 2-core AMD EPYC, and equal to 8 (docs/speed_history.md, session 15)."""
 
 
 def _check(f1: torch.Tensor, f2: torch.Tensor) -> None:
