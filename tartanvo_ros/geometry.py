@@ -36,6 +36,7 @@ __all__ = [
     "rotvec_from_matrix",
     "matrix_from_rotvec",
     "se3_inverse",
+    "xyz_quat_xyzw",
     "change_basis",
     "transform_from_rotvec_translation",
 ]
@@ -84,6 +85,13 @@ def make_transform(rotation: npt.ArrayLike, translation: npt.ArrayLike) -> Float
 def transform_from_rotvec_translation(rotvec: npt.ArrayLike, translation: npt.ArrayLike) -> FloatArray:
     """4x4 transform from a rotation vector (radians) and a translation."""
     return make_transform(matrix_from_rotvec(rotvec), translation)
+
+
+def xyz_quat_xyzw(t: npt.ArrayLike) -> "tuple[float, ...]":
+    """``(x, y, z, qx, qy, qz, qw)`` of a 4x4 rigid transform (metres, unit ``quat_xyzw`` with ``w >= 0``), as
+    ``tartanvo-replay``'s ``--gt-offset`` / ``--est-offset`` take it; ``-0.0`` comes out as ``0.0``."""
+    m = np.asarray(t, dtype=np.float64)
+    return tuple(float(v) + 0.0 for v in (*m[:3, 3], *quat_xyzw_from_matrix(m[:3, :3])))
 
 
 def se3_inverse(t: npt.ArrayLike) -> FloatArray:

@@ -16,6 +16,7 @@ from tartanvo_ros.geometry import (
     matrix_from_rotvec,
     quat_xyzw_from_matrix,
     rotvec_from_matrix,
+    xyz_quat_xyzw,
 )
 from tartanvo_ros.pipeline import TrajectoryIntegrator, motion_from_network_output
 from tartanvo_ros.preprocess import (
@@ -129,6 +130,17 @@ def test_rotvec_and_quaternion_round_trips():
         q = quat_xyzw_from_matrix(m)
         assert q[3] >= 0 and np.linalg.norm(q) == pytest.approx(1.0)
         np.testing.assert_allclose(matrix_from_quat_xyzw(q), m, atol=1e-12)
+
+
+def test_xyz_quat_xyzw_is_what_parse_offset_reads_back():
+    """The 7 offset values of a transform (x y z qx qy qz qw, w >= 0, no -0.0) rebuild the transform."""
+    from tartanvo_ros.replay.trajectories import parse_offset
+
+    t = make_transform(matrix_from_rotvec([0.3, -0.2, 2.9]), [0.5, -0.0, -1.25])
+    values = xyz_quat_xyzw(t)
+    assert len(values) == 7 and values[6] >= 0 and values[:3] == (0.5, 0.0, -1.25)
+    assert all(str(v) != "-0.0" for v in values)
+    np.testing.assert_allclose(parse_offset(values), t, atol=1e-12)
 
 
 def test_intrinsics_validation():

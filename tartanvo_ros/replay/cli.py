@@ -23,7 +23,7 @@ from typing import Any, Optional
 
 from tartanvo_ros.device import DeviceError
 from tartanvo_ros.errors import TartanVOError
-from tartanvo_ros.geometry import quat_xyzw_from_matrix
+from tartanvo_ros.geometry import xyz_quat_xyzw
 from tartanvo_ros.network.matching import DIS_PRESETS
 from tartanvo_ros.node_params import DEFAULT_CAMERA_TO_BASE, transform_from_camera_to_base
 from tartanvo_ros.network.onnx_backend import BACKENDS
@@ -57,9 +57,7 @@ CHECKPOINT_EXIT_CODE = 12
 USAGE_EXIT_CODE = 2
 """argparse's exit code for usage errors, also given to a ``--device`` this machine does not have."""
 _T_BASE_CAM_NODE = transform_from_camera_to_base(DEFAULT_CAMERA_TO_BASE)
-NODE_DEFAULT_EST_OFFSET: tuple[float, ...] = tuple(
-    round(float(v), 6) + 0.0 for v in (*_T_BASE_CAM_NODE[:3, 3], *quat_xyzw_from_matrix(_T_BASE_CAM_NODE[:3, :3]))
-)
+NODE_DEFAULT_EST_OFFSET: tuple[float, ...] = tuple(round(v, 6) + 0.0 for v in xyz_quat_xyzw(_T_BASE_CAM_NODE))
 """``tartanvo_node``'s default ``camera_to_base`` as ``--est-offset`` values (x y z qx qy qz qw)."""
 _NODE_OFFSET_ARGS = " ".join(f"{v:g}" for v in NODE_DEFAULT_EST_OFFSET)
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from msg_adapters import CODECS
 
-from ..geometry import quat_xyzw_from_matrix
+from ..geometry import xyz_quat_xyzw
 from .bags import GROUND_TRUTH, PROFILES, euroc_spec, ground_truth_offset, realsense_spec, write_rosbag1, write_rosbag2
 from .camera import CameraSpec, pinhole
 from .euroc import write_euroc
@@ -97,8 +97,7 @@ def _print_replay_hint(path: Path, profile: str, ground_truth: str) -> None:
     if offset is None:
         print(f"replay: {command} (position-only ground truth: translation metrics only)")
         return
-    values = [v + 0.0 for v in (*offset[:3, 3], *quat_xyzw_from_matrix(offset[:3, :3]))]  # + 0.0: no "-0"
-    print(f"replay: {command} --gt-offset " + " ".join(f"{v:.9g}" for v in values))
+    print(f"replay: {command} --gt-offset " + " ".join(f"{v:.9g}" for v in xyz_quat_xyzw(offset)))
 
 
 def _cmd_training(args: argparse.Namespace) -> int:
