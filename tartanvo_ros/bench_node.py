@@ -10,8 +10,9 @@ the node's threads, measured before the node starts and again after it stopped (
 uses their mean), and the node's own mean inference time (``inference_ms_mean`` of its ``/diagnostics``, last 50
 frames, paced at ``rate_hz`` beside DDS). A third reference tells the node's own cost from the compute's: the same
 frames through ``VOSession.process`` in this process once more, paced at ``rate_hz`` as the node gets them, without
-DDS (``paced_compute_ms_p50`` / ``_p99``; it adds ``frames / rate_hz`` seconds to the run): the target's ratio splits
-into the paced compute's own p99 over the back-to-back compute (``latency_split``). The host's steal time
+DDS (``paced_compute_ms_p50`` / ``_p99``; it adds ``frames / rate_hz`` seconds to the run): the target's ratio is
+the paced compute's own p99 over the back-to-back compute times the node's p99 over the paced p99
+(``latency_split``). The host's steal time
 during the stream and during the paced reference (``host_steal_pct``, ``paced_host_steal_pct``; ``cpuinfo``) tells
 a run on a busy virtual-machine host from one on a quiet host.
 

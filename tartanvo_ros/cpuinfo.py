@@ -2,8 +2,8 @@
 no torch import).
 
 Its vendor, model, SIMD flags and clock decide which kernels MKL, oneDNN and OpenCV run: the optimised path's
-matrix products' library (``network.products``), the benchmark's theoretical peak and its machine line. The steal time tells a
-benchmark run on a busy host from one on a quiet one: the benchmarks print it beside their timings.
+matrix products' library (``network.products``), the benchmark's theoretical peak and its machine line. The steal
+time tells a benchmark run on a busy host from one on a quiet one: the benchmarks print it beside their timings.
 """
 from __future__ import annotations
 

@@ -9,8 +9,7 @@ a left-hand matrix with strided rows is copied by oneDNN first.
 
 Only fp32 CPU tensors without gradients to track and outside autocast go through oneDNN (its op has no autograd and
 ignores autocast); everything else, and every product while ``use_onednn_products`` is off, goes through
-``torch.mm`` / ``torch.bmm``. The two agree to fp32
-rounding (~1e-6 relative).
+``torch.mm`` / ``torch.bmm``. The two agree to fp32 rounding (~1e-6 relative).
 """
 from __future__ import annotations
 

@@ -13,8 +13,9 @@ channel slice of and writes its output into, so nothing is concatenated; LeakyRe
 CPU (gradients off, no autocast) the dense blocks of levels 2-3 and the context network's first layer, ~73 % of
 the FLOPs, run as Winograd F(4x4, 3x3) convolutions in channels-last buffers (``winograd``): 4x fewer
 multiplications, ~1e-5 relative rounding error; the context network's other layers (~16 %) as oneDNN's direct
-convolutions on the channels-last map or as Winograd ones too (``DIRECT_DILATED_CONTEXT``). With gradients enabled ``decode`` always runs the plain port (the
-optimised one writes into buffers that autograd has saved for the backward pass).
+convolutions on the channels-last map or as Winograd ones too (``DIRECT_DILATED_CONTEXT``). With gradients enabled
+``decode`` always runs the plain port (the optimised one writes into buffers that autograd has saved for the
+backward pass).
 
 Output: flow at 1/4 of the input resolution, in the network's normalised units (pixels of the
 full-resolution input divided by ``FLOW_NORM``).
