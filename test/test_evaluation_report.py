@@ -36,9 +36,9 @@ def test_comparison_table_shape_bold_and_failures() -> None:
     assert md.count("### ") == 2
     rows = table_rows(md, "ATE RMSE, Sim(3) aligned (m)")
     assert rows[0] == ["system", "a", "b"]
-    assert [r[0] for r in rows[1:]] == ["good", "bad", "short"]
+    assert [r[0] for r in rows[1:]] == ["bad", "good", "short"]  # name order
     assert all(len(r) == 3 for r in rows)
-    good, bad, short = rows[1:]
+    bad, good, short = rows[1:]
     assert good[1].startswith("**") and good[2].startswith("**")  # lowest noise wins both columns
     assert not bad[1].startswith("**") and not short[1].startswith("**")
     assert float(good[1].strip("*")) == round(results["a"]["good"]["ate_sim3_rmse_m"], 3)
@@ -57,6 +57,16 @@ def test_failure_reasons() -> None:
     rows = table_rows(md, "ATE RMSE, Sim(3) aligned (m)")
     assert rows[1] == ["s1", "**0.500**", "x (lost)"]
     assert rows[2] == ["s2", "x (crashed)", "x (no result)"]
+
+
+def test_systems_are_rows_in_name_order_recordings_columns_as_given() -> None:
+    """Not the order systems first appear in: a system that only the second recording has is not last."""
+    ok = {"frames_associated": 500, "coverage": 0.99, "tracking_rate": 0.95, "ate_sim3_rmse_m": 0.5}
+    md = comparison_markdown({"z_rec": {"zeta": ok, "mu": ok}, "a_rec": {"beta": ok}}, keys=("ate_sim3_rmse_m",))
+    rows = table_rows(md, "ATE RMSE, Sim(3) aligned (m)")
+    assert rows[0] == ["system", "z_rec", "a_rec"]
+    assert [r[0] for r in rows[1:]] == ["beta", "mu", "zeta"]
+    assert rows[1] == ["beta", "x (no result)", "**0.500**"]
 
 
 def test_summary_lists_metrics_with_units() -> None:

@@ -29,6 +29,7 @@ from tartanvo_ros.replay.errors import (
     RecordingError,
     TopicError,
     TrajectoryFileError,
+    UsageError,
 )
 from tartanvo_ros.replay.harness import GroundTruthOptions, offline_runner, replay
 from tartanvo_ros.replay.recording import BagRecording
@@ -144,10 +145,13 @@ def test_ground_truth_without_time_overlap(recordings, random_checkpoint, tmp_pa
     gt = read_tum(tmp_path / "run" / "groundtruth_tum.txt")
     shifted = tmp_path / "shifted.tum"
     write_tum(shifted, Trajectory(gt.stamps_ns + 1000 * 10**9, gt.poses))
-    _fails([str(recordings["mcap"]), "--out", str(tmp_path / "o"), "--gt", str(shifted), "--checkpoint",
+    out = tmp_path / "o"
+    _fails([str(recordings["mcap"]), "--out", str(out), "--gt", str(shifted), "--checkpoint",
             str(random_checkpoint), "--max-frames", "3", "--threads", "1", "--quiet"],
-           NoOverlapError.EXIT_CODE, capsys, "no time overlap", "ground truth 12 poses")
-    assert not (tmp_path / "o").exists()
+           NoOverlapError.EXIT_CODE, capsys, "no time overlap", "ground truth 12 poses", f"the estimate is kept in {out}")
+    assert {p.name for p in out.iterdir()} == {"estimate_tum.txt", "failure.json", "summary.md", "bag"}
+    assert len(read_tum(out / "estimate_tum.txt")) == 3
+    assert json.loads((out / "failure.json").read_text())["reason"].startswith("no time overlap")
 
 
 def test_unreadable_ground_truth_file(recordings, tmp_path, capsys):
@@ -164,8 +168,23 @@ def test_missing_checkpoint(recordings, tmp_path, capsys):
 
 
 def test_bf16_with_a_dis_checkpoint_is_refused_before_reading(recordings, random_checkpoint, tmp_path, capsys):
-    _fails([str(recordings["mcap"]), "--out", str(tmp_path / "o"), "--checkpoint", str(random_checkpoint),
-            "--precision", "bf16", "--gt-offset", *OFFSET], 12, capsys, "precision 'bf16'", "DIS matcher has none")
+    """Pipeline options that do not fit the model are a usage error (2), not a checkpoint problem (12); batch mode
+    stops at the first recording instead of recording the same failure for each."""
+    args = ["--checkpoint", str(random_checkpoint), "--precision", "bf16", "--gt-offset", *OFFSET, "--quiet"]
+    _fails([str(recordings["mcap"]), "--out", str(tmp_path / "o"), *args], UsageError.EXIT_CODE, capsys,
+           "precision 'bf16'", "DIS matcher has none")
+    assert not (tmp_path / "o").exists()
+    _fails(["batch", str(recordings["mcap"]), str(recordings["euroc_folder"]), "--out", str(tmp_path / "b"), *args],
+           UsageError.EXIT_CODE, capsys, "precision 'bf16'")
+    assert not (tmp_path / "b").exists()
+
+
+@pytest.mark.parametrize("option", ["--gt-offset", "--est-offset"])
+def test_a_malformed_offset_is_a_usage_error(tmp_path, capsys, option):
+    gt = tmp_path / "gt.tum"
+    gt.write_text("0 0 0 0 0 0 0 1\n")
+    _fails(["score", str(gt), "--gt", str(gt), "--out", str(tmp_path / "o"), option, "0", "0", "0", "0", "0", "0", "0"],
+           UsageError.EXIT_CODE, capsys, f"{option} quaternion [0.0, 0.0, 0.0, 0.0] has zero norm")
     assert not (tmp_path / "o").exists()
 
 
@@ -569,6 +588,7 @@ def test_batch_goes_on_after_a_folder_it_must_not_replace(recordings, random_che
     foreign = out / "bag_mcap"
     foreign.mkdir(parents=True)
     (foreign / "notes.txt").write_text("mine")
+    (out / "comparison.md").write_text("# Comparison\n")  # of an earlier batch
     assert main(["batch", str(recordings["mcap"]), str(recordings["euroc_folder"]), "--out", str(out), "--checkpoint",
                  str(random_checkpoint), "--max-frames", "4", "--threads", "1", "--quiet", "--name", "rand"]) == 0
     assert "bag_mcap: refusing to replace" in capsys.readouterr().err

@@ -252,7 +252,7 @@ def test_est_offset_is_validated(tmp_path, capsys):
     gt = tmp_path / "gt.tum"
     write_tum(gt, _smooth_trajectory())
     assert main(["score", str(gt), "--gt", str(gt), "--out", str(tmp_path / "o"), "--est-offset", "0", "0", "0", "0", "0",
-                 "0", "0"]) != 0
+                 "0", "0"]) == 2  # a usage error
     assert "--est-offset quaternion" in capsys.readouterr().err
 
 

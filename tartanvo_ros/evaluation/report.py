@@ -124,11 +124,8 @@ def failure_reason(
 
 
 def _systems(results: Mapping[str, Mapping[str, Result]]) -> list[str]:
-    """System names in order of first appearance over the recordings."""
-    names: list[str] = []
-    for per_system in results.values():
-        names += [s for s in per_system if s not in names]
-    return names
+    """System names over all recordings, in name order."""
+    return sorted({s for per_system in results.values() for s in per_system})
 
 
 def comparison_markdown(
@@ -139,7 +136,8 @@ def comparison_markdown(
     min_poses: int = MIN_POSES,
     min_tracking_rate: float = MIN_TRACKING_RATE,
 ) -> str:
-    """Comparison tables, ``results[recording][system]``: one table per metric, systems as rows, recordings as columns.
+    """Comparison tables, ``results[recording][system]``: one table per metric, systems as rows (in name order),
+    recordings as columns (in the order given).
 
     The best value of each column (as printed; lowest error, highest rate) is **bold**; a failed run is ``x (reason)``, see
     :func:`failure_reason`; a system missing for a recording is ``x (no result)``; an unscored run (no ground

@@ -8,7 +8,7 @@ Usage::
     tartanvo-replay score EST [EST ...] --gt GT --out DIR [--names A B ...] [--recording NAME]
 
 Errors print one line (``tartanvo-replay: error: ...``) and exit with the code of their class
-(:mod:`tartanvo_ros.replay.errors`); 12 for a checkpoint problem.
+(:mod:`tartanvo_ros.replay.errors`); 2 for a usage error, 12 for a checkpoint problem.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from tartanvo_ros.device import DeviceError
-from tartanvo_ros.errors import TartanVOError
+from tartanvo_ros.errors import InputError, TartanVOError
 from tartanvo_ros.geometry import xyz_quat_xyzw
 from tartanvo_ros.network.matching import DIS_PRESETS
 from tartanvo_ros.node_params import DEFAULT_CAMERA_TO_BASE, transform_from_camera_to_base
@@ -32,11 +32,13 @@ from tartanvo_ros.evaluation.report import MIN_POSES, Result, failure_reason
 from tartanvo_ros.replay.compare import check_name, collect_results, score_recording, write_comparison
 from tartanvo_ros.replay.errors import (
     EstimateFrameWarning,
+    GroundTruthError,
     GroundTruthFrameWarning,
     NoOverlapError,
     OutputError,
     ReplayError,
     ReplayWarning,
+    UsageError,
 )
 from tartanvo_ros.replay.harness import (
     GroundTruthOptions,
@@ -48,7 +50,8 @@ from tartanvo_ros.replay.harness import (
     replay,
     warn_body_frame,
 )
-from tartanvo_ros.replay.results import staged_dir, write_failure
+from tartanvo_ros.replay.recording import read_euroc_yaml
+from tartanvo_ros.replay.results import check_comparison_folder, staged_dir, write_failure
 from tartanvo_ros.replay.scoring import ASSOCIATION_MODES, AssociationConfig
 from tartanvo_ros.replay.trajectories import apply_offset, parse_offset, read_trajectory_file
 
@@ -56,6 +59,14 @@ PROG = "tartanvo-replay"
 CHECKPOINT_EXIT_CODE = 12
 USAGE_EXIT_CODE = 2
 """argparse's exit code for usage errors, also given to a ``--device`` this machine does not have."""
+MODES_HELP = f"""modes:
+  {PROG} INPUT --out DIR                    one recording -> the results folder DIR
+  {PROG} batch INPUT [INPUT ...] --out DIR  DIR/<recording>/ each and one table, DIR/comparison.md
+                                                     (several INPUTs without 'batch' do the same)
+  {PROG} score EST [EST ...] --gt GT --out DIR
+                                                     score trajectory files of any system against ground truth
+                                                     ({PROG} score --help)"""
+"""The modes, at the end of ``tartanvo-replay --help``."""
 _T_BASE_CAM_NODE = transform_from_camera_to_base(DEFAULT_CAMERA_TO_BASE)
 NODE_DEFAULT_EST_OFFSET: tuple[float, ...] = tuple(round(v, 6) + 0.0 for v in xyz_quat_xyzw(_T_BASE_CAM_NODE))
 """``tartanvo_node``'s default ``camera_to_base`` as ``--est-offset`` values (x y z qx qy qz qw)."""
@@ -138,7 +149,11 @@ def _gt_args(p: argparse.ArgumentParser, required: bool) -> None:
 
 
 def replay_parser(prog: str = PROG) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=prog, description="Replay recordings through the TartanVO pipeline and score them.")
+    p = argparse.ArgumentParser(
+        prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Replay recordings through the TartanVO pipeline and score them; batch and score modes below.",
+        epilog=MODES_HELP,
+    )
     p.add_argument("inputs", nargs="+", type=Path, metavar="INPUT",
                    help="ROS 2 bag (folder, .mcap, .db3), ROS 1 .bag, or EuRoC ASL folder")
     p.add_argument("--out", type=Path, help="results folder (replaced atomically)")
@@ -215,7 +230,7 @@ def _make_runner(args: argparse.Namespace) -> tuple[Runner, dict[str, Any], str]
         from tartanvo_ros.replay.live import LiveConfig, run_live
 
         if args.scale_m != 1.0 or args.device != "cpu" or args.precision != "fp32":
-            raise ReplayError("--live runs the node with unit steps on the CPU in fp32: --scale-m 1, --device cpu, --precision fp32")
+            raise UsageError("--live runs the node with unit steps on the CPU in fp32: --scale-m 1, --device cpu, --precision fp32")
         config = LiveConfig(Path(checkpoint).resolve(), args.matcher or "", args.dis_preset or "", args.motion, args.threads,
                             args.rate, inference_backend=args.inference_backend)
         details = {"mode": f"live (tartanvo_node, {'lockstep' if args.rate <= 0 else f'rate x{args.rate:g}'})"}
@@ -261,11 +276,14 @@ def _offline_runner(args: argparse.Namespace, checkpoint: Path, details: dict[st
     torch.set_num_threads(args.threads or recommended_torch_threads(model))
     use_recommended_opencv_threads(model)
     keep_freed_memory()
-    config = PipelineConfig(device=args.device, motion=args.motion, precision=args.precision,
-                            inference_backend=args.inference_backend)
     # Checks the options against the model (e.g. bf16 needs a matching network) before reading; the first recording
     # then uses this session (building one exports the ONNX Runtime parts, ~1-2 s).
-    unused = [VOSession(model, config)]
+    try:
+        config = PipelineConfig(device=args.device, motion=args.motion, precision=args.precision,
+                                inference_backend=args.inference_backend)
+        unused = [VOSession(model, config)]
+    except InputError as exc:  # options that do not fit the model or this machine: a usage error
+        raise UsageError(str(exc)) from None
     details["inference_backend"] = unused[0].inference_backend
     meta: ModelMetadata = getattr(model, "metadata")
     matcher = f"dis {meta.dis_preset}" if meta.matcher == "dis" else meta.matcher
@@ -278,12 +296,21 @@ def _offline_runner(args: argparse.Namespace, checkpoint: Path, details: dict[st
     return run
 
 
+def recording_name(path: Path) -> str:
+    """A recording's name from its path: a bag file's stem, a folder's name; a EuRoC sequence's name when given as
+    its ``mav0`` or as a csv in ``mav0`` (``V1_01/mav0/state_groundtruth_estimate0/data.csv`` -> ``V1_01``)."""
+    if path.name == "mav0":
+        path = path.parent
+    elif path.suffix == ".csv" and path.parent.parent.name == "mav0":
+        path = path.parent.parent.parent
+    return (path.stem if path.is_file() else path.name) or "recording"
+
+
 def _unique_names(inputs: Sequence[Path]) -> list[str]:
-    """Folder names for batch results: the recording's name, ``_2``, ``_3`` ... on repeats."""
+    """Folder names for batch results: :func:`recording_name`, ``_2``, ``_3`` ... on repeats."""
     names: list[str] = []
     for path in inputs:
-        folder = path.parent if path.name == "mav0" else path  # a EuRoC folder given as its mav0
-        base = (folder.stem if folder.is_file() else folder.name) or "recording"
+        base = recording_name(path)
         name, n = base, 2
         while name in names:
             name, n = f"{base}_{n}", n + 1
@@ -297,12 +324,16 @@ def run_replay(args: argparse.Namespace, batch: bool) -> int:
             print(f"{path}:\n{list_topics(path)}")
         return 0
     if args.out is None:
-        raise ReplayError("--out DIR is required (or --list)")
+        raise UsageError("--out DIR is required (or --list)")
+    _check_shared_inputs(args)
+    collection = batch or len(args.inputs) > 1
+    if collection:
+        check_comparison_folder(args.out)
     runner, details, system = _make_runner(args)
     rectified = None if args.rectified == "auto" else args.rectified == "true"
     choice = TopicChoice(args.image_topic, args.camera_info_topic, args.gt_topic, rectified, args.camera_yaml)
     common = dict(choice=choice, gt=_gt_options(args), association=_association(args), max_frames=args.max_frames)
-    if not batch and len(args.inputs) == 1:
+    if not collection:
         bar = ProgressBar(args.inputs[0].name, not args.quiet)
         metrics = replay(args.inputs[0], args.out, runner, progress=bar, run_details=details, system=system, **common)
         _print_headline(args.out, metrics)
@@ -311,28 +342,46 @@ def run_replay(args: argparse.Namespace, batch: bool) -> int:
     failures: list[ReplayError] = []
     for path, rec in zip(args.inputs, _unique_names(args.inputs)):
         bar = ProgressBar(rec, not args.quiet)
+        folder = args.out / rec
         try:
-            metrics = replay(path, args.out / rec, runner, progress=bar, run_details=details, system=system, **common)
+            metrics = replay(path, folder, runner, progress=bar, run_details=details, system=system,
+                             keep_previous_success=True, **common)
+        except UsageError:
+            raise  # every recording would fail alike
         except ReplayError as exc:
             failures.append(exc)
             sys.stderr.write(f"{PROG}: {rec}: {_one_line(exc)}\n")
             # kept_output: the run's folder holds its estimate and failure.json already; OutputError: the folder
-            # cannot be written (or is not ours to replace), so nothing is written there
+            # cannot be written (or is not ours to replace), so nothing is written there; a previous successful run
+            # (metrics.json) is not replaced by this failure
             if exc.kept_output is None and not isinstance(exc, OutputError):
-                try:
-                    with staged_dir(args.out / rec) as stage:
-                        write_failure(stage, _one_line(exc), {"input": str(path)})
-                except OutputError as output_exc:
-                    sys.stderr.write(f"{PROG}: {rec}: failure.json not written: {_one_line(output_exc)}\n")
+                if (folder / "metrics.json").is_file():
+                    sys.stderr.write(f"{PROG}: {rec}: the previous results in {folder} are kept (not this failure)\n")
+                else:
+                    try:
+                        with staged_dir(folder) as stage:
+                            write_failure(stage, _one_line(exc), {"input": str(path)})
+                    except OutputError as output_exc:
+                        sys.stderr.write(f"{PROG}: {rec}: failure.json not written: {_one_line(output_exc)}\n")
             results[rec] = {system: _one_line(exc)}
             continue
         results[rec] = {system: metrics}
-        _print_headline(args.out / rec, metrics, args.min_poses)
+        _print_headline(folder, metrics, args.min_poses)
     write_comparison(args.out, results, min_poses=args.min_poses)
     print(f"comparison: {args.out / 'comparison.md'}")
     if len(failures) == len(args.inputs):
         raise failures[-1]
     return 0
+
+
+def _check_shared_inputs(args: argparse.Namespace) -> None:
+    """The files every recording shares (``--gt``, ``--gt-times``, ``--camera-yaml``), checked once before any
+    recording: in batch mode a mistake there is not each recording's failure."""
+    for option, path in (("--gt", args.gt), ("--gt-times", args.gt_times)):
+        if path is not None and not path.exists():
+            raise GroundTruthError(f"{option} {path} not found")
+    if args.camera_yaml is not None:
+        read_euroc_yaml(args.camera_yaml)
 
 
 def _print_headline(out: Path, metrics: dict[str, Any], min_poses: Optional[int] = None) -> None:
@@ -352,15 +401,16 @@ def _table_note(metrics: dict[str, Any], min_poses: int) -> str:
 def run_score(args: argparse.Namespace) -> int:
     names = args.names or [p.stem for p in args.estimates]
     if len(names) != len(args.estimates):
-        raise ReplayError(f"--names has {len(names)} names for {len(args.estimates)} estimates")
+        raise UsageError(f"--names has {len(names)} names for {len(args.estimates)} estimates")
     if len(set(names)) != len(names):
-        raise ReplayError(f"system names must be unique, got {names}")
+        raise UsageError(f"system names must be unique, got {names}")
     options = _gt_options(args)
+    est_offset = parse_offset(args.est_offset, "--est-offset") if args.est_offset else None
+    check_comparison_folder(args.out)
     gt = load_ground_truth(args.gt, args.gt_topic, options)
     if options.offset is None:
         warn_body_frame(gt, "--gt-offset", GroundTruthFrameWarning)
-    recording = check_name(args.recording or (args.gt.stem if args.gt.is_file() else args.gt.name), "recording")
-    est_offset = parse_offset(args.est_offset, "--est-offset") if args.est_offset else None
+    recording = check_name(args.recording or recording_name(args.gt), "recording")
     estimates = []
     for name, path in zip(names, args.estimates):
         series = read_trajectory_file(path, topic=args.est_topic, times=args.times, rate_hz=args.rate_hz)
@@ -372,7 +422,10 @@ def run_score(args: argparse.Namespace) -> int:
                 f"{_NODE_OFFSET_ARGS}"))
         estimates.append((check_name(name, "system"), series))
     span = image_span_ns(args.gt)  # read before the results folder is made: a corrupt recording leaves nothing
-    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the results folder {args.out}: {exc}") from None
     results = score_recording(args.out, recording, estimates, gt, association=_association(args), recording_span_ns=span)
     for system, result in results.items():
         line = f"x ({result})" if isinstance(result, str) else f"ATE (Sim3) {result['ate_sim3_rmse_m']:.4f} m"

@@ -18,11 +18,17 @@ from tartanvo_ros.evaluation.io import atomic_write_text
 from tartanvo_ros.evaluation.plots import plot_overlay
 from tartanvo_ros.evaluation.report import COMPARISON_KEYS, MIN_POSES, Result, comparison_markdown
 from tartanvo_ros.replay.errors import NoOverlapError, OutputError
-from tartanvo_ros.replay.results import read_result, staged_dir, write_failure, write_scored
+from tartanvo_ros.replay.results import (
+    COMPARISON_FILE,
+    OVERLAY_FILE,
+    check_recording_folder,
+    read_result,
+    staged_dir,
+    write_failure,
+    write_scored,
+)
 from tartanvo_ros.replay.scoring import AssociationConfig, score
 from tartanvo_ros.replay.trajectories import PoseSeries
-
-COMPARISON_FILE = "comparison.md"
 
 
 def check_name(name: str, what: str) -> str:
@@ -45,9 +51,14 @@ def score_recording(
 
     ``recording_span_ns``: first/last image of the recording, for ``coverage`` (None: the ground truth's span).
     Writes ``out/recording/overlay.png`` with every scored system. Returns ``{system: metrics or reason}``.
+    Raises :class:`OutputError` if ``out/recording`` holds anything but ``overlay.png`` and folders.
     """
     folder = out / check_name(recording, "recording")
-    folder.mkdir(parents=True, exist_ok=True)
+    check_recording_folder(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the recording folder {folder}: {exc}") from None
     results: dict[str, Result] = {}
     aligned: dict[str, np.ndarray] = {}
     for system, series in estimates:
@@ -69,7 +80,10 @@ def score_recording(
         first, last = recording_span_ns or (int(stamps[0]), int(stamps[-1]))
         inside = (stamps >= first) & (stamps <= last)
         reference = gt.trajectory.positions[inside] if inside.any() else gt.trajectory.positions
-        plot_overlay(folder / "overlay.png", reference, aligned, title=f"{recording} (Sim(3) aligned)")
+        try:
+            plot_overlay(folder / OVERLAY_FILE, reference, aligned, title=f"{recording} (Sim(3) aligned)")
+        except OSError as exc:
+            raise OutputError(f"cannot write {folder / OVERLAY_FILE}: {exc}") from None
     return results
 
 
@@ -94,8 +108,11 @@ def write_comparison(
     min_poses: int = MIN_POSES,
     keys: Sequence[str] = COMPARISON_KEYS,
 ) -> str:
-    """Write ``out/comparison.md`` (atomically) and return its text."""
+    """Write ``out/comparison.md`` (atomically) and return its text; :class:`OutputError` if it cannot be written."""
     text = "# Comparison\n\n" + comparison_markdown(results, keys, min_poses=min_poses)
-    atomic_write_text(out / COMPARISON_FILE, text)
+    try:
+        atomic_write_text(out / COMPARISON_FILE, text)
+    except OSError as exc:
+        raise OutputError(f"cannot write {out / COMPARISON_FILE}: {exc}") from None
     return text
 

@@ -20,6 +20,13 @@ class ReplayError(TartanVOError):
     """A results folder written despite the error (a replay whose estimate could not be scored), else None."""
 
 
+class UsageError(ReplayError):
+    """An option value that is wrong for every input (a malformed offset, pipeline options that do not fit the
+    model): exit code 2, as argparse's usage errors; batch mode stops at it instead of recording it per input."""
+
+    EXIT_CODE = 2
+
+
 class RecordingError(ReplayError):
     """The input cannot be read: missing, not a bag or EuRoC folder, truncated or corrupt."""
 

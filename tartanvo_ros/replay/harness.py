@@ -14,10 +14,10 @@ from tartanvo_ros.evaluation.io import read_euroc_groundtruth, write_json, write
 from msg_adapters import CameraModel, is_rectified_topic
 from tartanvo_ros.evaluation.report import summary_markdown
 from tartanvo_ros.replay.errors import (
-    DegenerateTrajectoryError,
     GroundTruthError,
     GroundTruthFrameWarning,
     NoFramesError,
+    NoOverlapError,
     ReplayWarning,
     TopicError,
     TrajectoryFileError,
@@ -168,6 +168,8 @@ def load_ground_truth(path: Path, topic: Optional[str], options: GroundTruthOpti
 
     ``options.offset`` is applied (a EuRoC folder defaults to its ``T_BS``; everything else to identity).
     """
+    if not path.exists():
+        raise GroundTruthError(f"ground truth not found: {path}")
     if path.is_dir() and not is_bag(path):
         with open_recording(path) as recording:
             found = _recording_ground_truth(recording, topic, options.offset)
@@ -249,10 +251,14 @@ def replay(
     progress: Optional[Callable[[int, int], None]] = None,
     run_details: Optional[dict[str, Any]] = None,
     system: str = "TartanVO replay",
+    keep_previous_success: bool = False,
 ) -> dict[str, Any]:
     """Replay ``path`` with ``runner`` and write the results folder ``out``; returns the metrics written.
 
-    ``system`` names the run in titles (plots, summary).
+    ``system`` names the run in titles (plots, summary). A run that cannot be scored (:class:`NoOverlapError`: no
+    overlap, too few poses, degenerate) still writes its estimate and ``failure.json`` and raises with
+    ``kept_output``; with ``keep_previous_success`` (batch mode) it leaves a previous ``metrics.json`` folder in
+    ``out`` as it is instead and raises without.
     """
     check_replaceable(out)
     inputs = open_inputs(path, choice, gt)
@@ -279,13 +285,15 @@ def replay(
     with staged_dir(out) as stage:
         if inputs.ground_truth is None:
             return _write_unscored(stage, estimate, result, title, details, extra)
-        span = (int(result.stamps_ns[0]), int(result.stamps_ns[-1]))
+        span = (int(result.stamps_ns.min()), int(result.stamps_ns.max()))  # frames stamped backwards included
         details["association"] = association.describe()
         try:
             scored = score(
                 estimate, inputs.ground_truth, config=association, frames_total=result.frames_total, recording_span_ns=span
             )
-        except DegenerateTrajectoryError as exc:  # the trajectory is still a result: kept, with why it is not scored
+        except NoOverlapError as exc:  # the trajectory is still a result: kept, with why it is not scored
+            if keep_previous_success and (out / "metrics.json").is_file():
+                raise  # the stage goes, the previous results stay
             _write_unscored(stage, estimate, result, title, details, extra, failure=str(exc))
             failure = exc
         else:
@@ -293,7 +301,7 @@ def replay(
                 stage, scored, full_estimate=estimate, title=title, details=details, extra_metrics=extra,
                 T_base_cam=result.T_base_cam,
             )
-    kept = DegenerateTrajectoryError(f"{failure}; not scored, the estimate is kept in {out}")
+    kept = type(failure)(f"{failure}; not scored, the estimate is kept in {out}")
     kept.kept_output = out
     raise kept
 

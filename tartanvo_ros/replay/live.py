@@ -39,7 +39,7 @@ from tartanvo_ros.node_params import DEFAULT_CAMERA_TO_BASE, transform_from_came
 from tartanvo_ros.replay.errors import LiveModeError, NoFramesError
 from tartanvo_ros.replay.offline import Progress, RunResult, rectified_input
 from tartanvo_ros.replay.recording import RawFrame
-from tartanvo_ros.spinning import SpinThread
+from tartanvo_ros.spinning import SpinStopTimeout, SpinThread
 
 FloatArray = npt.NDArray[np.float64]
 IMAGE_TOPIC = "/tartanvo_replay/image"
@@ -263,10 +263,13 @@ def run_live(
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
-        spinner.stop()  # out of the wait set before the executor and the context go away
+        log.unlink(missing_ok=True)
+        try:
+            spinner.stop()  # out of the wait set before the executor and the context go away
+        except SpinStopTimeout as exc:  # a callback still runs: shutting the executor down under it would crash it
+            raise LiveModeError(f"cannot shut the recorder down cleanly: {exc}") from exc
         executor.shutdown()
         rclpy.try_shutdown(context=context)
-        log.unlink(missing_ok=True)
     return _result(stamps, recorder.odom, runtime, origin, not_sent)
 
 

@@ -197,8 +197,8 @@ class BagRecording:
         self.skipped = SkipCounter()
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         self._read_errors = _read_errors()
-        self._reader: Any = AnyReader([path], default_typestore=self.typestore)
         try:
+            self._reader: Any = AnyReader([path], default_typestore=self.typestore)  # FileNotFoundError if missing
             self._reader.open()
         except (AnyReaderError, sqlite3.DatabaseError, OSError, ValueError, KeyError, IndexError, EOFError) as exc:
             raise RecordingError(f"cannot read bag {path}: truncated, corrupt or not a bag ({exc})") from None

@@ -10,6 +10,8 @@ Files:
   ``/groundtruth/odom`` (``world`` -> ``base_link``), for Foxglove.
 
 A failed score leaves ``failure.json`` (``{"reason": ...}``) instead, so comparisons can show ``x (reason)``.
+An existing folder is replaced only if it holds nothing but these names, ``metrics.json`` or ``failure.json`` among
+them; the folders of comparisons (``comparison.md``, ``overlay.png`` and subfolders) are checked likewise.
 """
 from __future__ import annotations
 
@@ -37,25 +39,82 @@ from tartanvo_ros.replay.errors import OutputError
 from tartanvo_ros.replay.scoring import Scored
 
 FloatArray = npt.NDArray[np.float64]
-RESULT_MARKERS = ("metrics.json", "failure.json", "comparison.md")
+RESULT_FILES = frozenset(
+    {"estimate_tum.txt", "groundtruth_tum.txt", "metrics.json", "failure.json", "summary.md", "trajectory.png", "bag"}
+)
+"""Every name this harness writes into one run's results folder (:func:`write_scored`, :func:`write_failure`, and the
+unscored runs of :mod:`.harness`)."""
+RESULT_MARKERS = ("metrics.json", "failure.json")
+"""A results folder holds one of these."""
+COMPARISON_FILE = "comparison.md"
+OVERLAY_FILE = "overlay.png"
 DEFAULT_T_BASE_CAM: FloatArray = make_transform(R_BASE_OPTICAL, np.zeros(3))
 ODOM_TYPE = "nav_msgs/msg/Odometry"
 
 
 def _is_replaceable(path: Path) -> bool:
-    """True if ``path`` is absent, empty, or a results folder written by this harness."""
+    """True if ``path`` is absent, empty, or a results folder written by this harness: nothing but the names of
+    :data:`RESULT_FILES`, among them ``metrics.json`` or ``failure.json``."""
     if not path.exists():
         return True
     if not path.is_dir():
         return False
     names = {p.name for p in path.iterdir()}
-    return not names or any(m in names for m in RESULT_MARKERS)
+    return not names or (names <= RESULT_FILES and any(m in names for m in RESULT_MARKERS))
 
 
 def check_replaceable(out: Path) -> None:
     """Raise :class:`OutputError` if ``out`` exists and is not empty nor a results folder of this harness."""
     if not _is_replaceable(out):
         raise OutputError(f"refusing to replace {out}: it exists and is not a tartanvo-replay results folder")
+
+
+def _check_folder_of_folders(out: Path, files: frozenset[str], required: str | None, what: str) -> None:
+    """Raise :class:`OutputError` unless ``out`` is absent, empty, or holds only folders and ``files`` (``required``
+    among them); hidden names (staging of this harness) are ignored."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise OutputError(f"refusing to write into {out}: it is not a tartanvo-replay {what} (it is a file)")
+    entries = _visible(out)
+    foreign = sorted(p.name for p in entries if p.name not in files and not p.is_dir())
+    if foreign:
+        found = "it holds " + ", ".join(foreign[:3]) + (" ..." if len(foreign) > 3 else "")
+    elif entries and required is not None and not (out / required).is_file() and not all(map(_holds_results, entries)):
+        found = f"no {required}, and not every folder in it holds results of this harness"
+    else:
+        return
+    raise OutputError(f"refusing to write into {out}: it is not a tartanvo-replay {what} ({found}); pick an empty or new folder")
+
+
+def _visible(folder: Path) -> list[Path]:
+    """The entries of ``folder`` that are not hidden (hidden ones are this harness's staging)."""
+    return [p for p in folder.iterdir() if not p.name.startswith(".")]
+
+
+def _holds_results(path: Path) -> bool:
+    """True for a results folder (batch mode's ``OUT/<recording>``) or a folder of results folders and its
+    ``overlay.png`` (score mode's): what a batch or score run interrupted before its ``comparison.md`` leaves."""
+    if not path.is_dir():
+        return False
+    entries = _visible(path)
+    if entries and _is_replaceable(path):
+        return True
+    folders = [p for p in entries if p.name != OVERLAY_FILE]
+    return bool(folders) and all(p.is_dir() and bool(_visible(p)) and _is_replaceable(p) for p in folders)
+
+
+def check_comparison_folder(out: Path) -> None:
+    """Raise :class:`OutputError` unless ``out`` (batch and score mode's ``--out``) is absent, empty, or a comparison
+    folder of this harness: ``comparison.md`` and recording folders only, or (a run interrupted before it wrote
+    ``comparison.md``) only folders of results."""
+    _check_folder_of_folders(out, frozenset({COMPARISON_FILE}), COMPARISON_FILE, "comparison folder")
+
+
+def check_recording_folder(folder: Path) -> None:
+    """Raise :class:`OutputError` unless ``folder`` (score mode's ``OUT/<recording>``) is absent, empty, or holds only
+    ``overlay.png`` and system folders."""
+    _check_folder_of_folders(folder, frozenset({OVERLAY_FILE}), None, "recording folder of a comparison")
 
 
 @contextlib.contextmanager
@@ -83,21 +142,20 @@ def staged_dir(out: Path) -> Iterator[Path]:
 
 
 def _replace(stage: Path, out: Path) -> None:
-    """Rename ``stage`` to ``out``; an existing ``out`` is moved aside first and restored if the rename fails."""
+    """Rename ``stage`` to ``out``; an existing ``out`` is moved aside first and restored if the rename fails or is
+    interrupted (``KeyboardInterrupt`` included)."""
     try:
         if not out.exists():
             os.replace(stage, out)
             return
         old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+        previous = old / "previous"
         try:
-            os.replace(out, old / "previous")
-        except OSError:
-            shutil.rmtree(old, ignore_errors=True)
-            raise
-        try:
+            os.replace(out, previous)
             os.replace(stage, out)
-        except OSError:
-            os.replace(old / "previous", out)
+        except BaseException:
+            if previous.exists() and not out.exists():
+                os.replace(previous, out)  # if this fails too, ``old`` keeps the previous results
             shutil.rmtree(old, ignore_errors=True)
             raise
         shutil.rmtree(old, ignore_errors=True)

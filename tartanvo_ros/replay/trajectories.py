@@ -24,7 +24,7 @@ from msg_adapters.errors import MsgAdapterError
 from tartanvo_ros.evaluation.io import read_euroc_groundtruth, read_kitti, read_tum
 from tartanvo_ros.evaluation.trajectory import Trajectory
 from tartanvo_ros.geometry import make_transform, matrix_from_quat_xyzw
-from tartanvo_ros.replay.errors import GroundTruthError, TopicError, TrajectoryFileError
+from tartanvo_ros.replay.errors import GroundTruthError, TopicError, TrajectoryFileError, UsageError
 from tartanvo_ros.replay.recording import BagRecording, format_topics, is_bag, message_stamp_ns, pick_topic
 
 FloatArray = npt.NDArray[np.float64]
@@ -69,13 +69,14 @@ class PoseSeries:
 
 
 def parse_offset(values: Sequence[float], option: str = "--gt-offset") -> FloatArray:
-    """``T_G_C`` (4x4) from ``[x, y, z, qx, qy, qz, qw]`` (metres, ``quat_xyzw``, normalised)."""
+    """``T_G_C`` (4x4) from ``[x, y, z, qx, qy, qz, qw]`` (metres, ``quat_xyzw``, normalised); a malformed value of
+    ``option`` is a :class:`UsageError`."""
     v = np.asarray(values, dtype=np.float64)
     if v.shape != (7,) or not np.all(np.isfinite(v)):
-        raise GroundTruthError(f"{option} needs 7 finite numbers x y z qx qy qz qw, got {list(values)}")
+        raise UsageError(f"{option} needs 7 finite numbers x y z qx qy qz qw, got {list(values)}")
     norm = float(np.linalg.norm(v[3:]))
     if norm < 1e-6:
-        raise GroundTruthError(f"{option} quaternion {v[3:].tolist()} has zero norm")
+        raise UsageError(f"{option} quaternion {v[3:].tolist()} has zero norm")
     return make_transform(matrix_from_quat_xyzw(v[3:] / norm), v[:3])
 
 
