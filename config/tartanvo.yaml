@@ -33,7 +33,7 @@
     publish_tf: true
     # Publish /tartanvo/path (nav_msgs/Path)
     publish_path: false
-    # Poses kept in /tartanvo/path (oldest dropped)
+    # Poses kept in /tartanvo/path (oldest dropped); publishing the path costs ~3-5 ms per 1000 poses a frame (README)
     path_max_length: 1000
     # Transport of the image input: 'raw' (sensor_msgs/Image on 'image') or 'compressed' (sensor_msgs/CompressedImage, JPEG or PNG, on the resolved 'image' topic + '/compressed', as image_transport names it)
     image_transport: "raw"
@@ -57,9 +57,9 @@
     scale_source: "none"
     # Message type on 'speed' for scale_source=odometry: 'odometry' (nav_msgs/Odometry) or 'twist' (geometry_msgs/TwistStamped)
     scale_odometry_type: "odometry"
-    # scale_source=fixed: step length = this speed (m/s) times dt
+    # scale_source=fixed: step length = this speed (m/s) times dt; takes precedence over fixed_step_m when both are > 0
     fixed_speed_mps: 0.0
-    # scale_source=fixed: step length per frame (m); set this or fixed_speed_mps
+    # scale_source=fixed: step length per frame (m), used when fixed_speed_mps is 0 (at least one of them > 0)
     fixed_step_m: 0.0
     # topic/odometry scale older than this (s) relative to the image (odometry) or received this long ago (topic) is not used: the frame is dropped as 'no_scale'
     scale_timeout_s: 0.5

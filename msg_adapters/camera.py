@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from msg_adapters._fields import get_field, get_float_array_field, get_int_field
-from msg_adapters.compressed import base_image_topic
+from msg_adapters.compressed import MAX_DECODED_PIXELS, base_image_topic
 from msg_adapters.errors import CameraInfoError, ImageLayoutError, MessageFieldError
 
 FloatArray = npt.NDArray[np.float64]
@@ -123,13 +123,18 @@ class CameraModel:
         """Model of a CameraInfo (rclpy, rosbags; ROS 1 upper-case K/D/R/P too).
 
         Binning 0 means 1, an all-zero ROI means the full image, an all-zero R means identity and an all-zero P
-        means ``[K | 0]``. An all-zero K (uncalibrated), bad focal lengths, an unknown distortion model, a wrong
-        number of D coefficients or an ROI outside the image raise :class:`CameraInfoError`.
+        means ``[K | 0]``. A zero size or one over ``MAX_DECODED_PIXELS`` (64 Mpx, the bound on compressed images:
+        rectification maps of that size take hundreds of MB), an all-zero K (uncalibrated), bad focal lengths, an
+        unknown distortion model, a wrong number of D coefficients or an ROI outside the image raise
+        :class:`CameraInfoError`.
         """
         full_width = get_int_field(msg, "width")
         full_height = get_int_field(msg, "height")
         if full_width == 0 or full_height == 0:
             raise CameraInfoError(f"CameraInfo has zero size: width={full_width}, height={full_height}")
+        if full_width * full_height > MAX_DECODED_PIXELS:
+            raise CameraInfoError(f"CameraInfo size {full_width}x{full_height} is more than {MAX_DECODED_PIXELS} "
+                                  "pixels (MAX_DECODED_PIXELS, 64 Mpx)")
         k = get_float_array_field(msg, ("k", "K"), 9)
         _check_finite("k", k)
         if not np.any(k):

@@ -46,7 +46,14 @@ from .device import DeviceError, resolve_device
 from .errors import InputError, TartanVOError
 from .geometry import body_twist_from_step, make_transform, matrix_from_quat_xyzw
 from .node_camera import CameraState, FrameRejected
-from .node_covariance import CovarianceParams, inflation, propagate_pose_covariance, step_covariance, twist_covariance
+from .node_covariance import (
+    CovarianceParams,
+    inflation,
+    missed_step_covariance,
+    propagate_pose_covariance,
+    step_covariance,
+    twist_covariance,
+)
 from .node_diagnostics import ERROR, OK, WARN, NodeStats, key_values
 from .node_params import PARAMS, SPECS, ConfigError, NodeConfig, ParamSpec, config_from_values
 from .node_queue import LatestSlot
@@ -149,6 +156,7 @@ class TartanVONode(Node):
             raise StartupError(f"invalid parameters: {exc}") from exc
         self._integrator = TrajectoryIntegrator(T_base_cam=self._config.T_base_cam.copy())
         self._scale = self._make_scale_source(self._config)
+        self._log_scale_precedence(self._config, None)
         self._cov = self._cov_params(self._config)
         self._pose_cov = np.zeros((6, 6))
         self._last_stamp_ns: Optional[int] = None
@@ -185,6 +193,15 @@ class TartanVONode(Node):
     @staticmethod
     def _make_scale_source(config: NodeConfig) -> ScaleSource:
         return ScaleSource(config.scale_source, config.fixed_speed_mps, config.fixed_step_m, config.scale_timeout_ns)
+
+    def _log_scale_precedence(self, config: NodeConfig, previous: Optional[NodeConfig]) -> None:
+        """Say once, when it becomes so, that ``fixed_step_m`` is ignored: ``fixed_speed_mps`` takes precedence."""
+        def both(c: Optional[NodeConfig]) -> bool:
+            return c is not None and c.scale_source == "fixed" and c.fixed_speed_mps > 0 and c.fixed_step_m > 0
+
+        if both(config) and not both(previous):
+            self.get_logger().info(f"fixed_speed_mps={config.fixed_speed_mps} and fixed_step_m={config.fixed_step_m} "
+                                   "are both > 0: steps are fixed_speed_mps * dt, fixed_step_m is ignored")
 
     @staticmethod
     def _cov_params(config: NodeConfig) -> CovarianceParams:
@@ -242,6 +259,7 @@ class TartanVONode(Node):
     def _after_set_parameters(self, params: List[Parameter]) -> None:
         """Apply accepted run-time changes (scale, gap, covariance)."""
         config = config_from_values(self._param_values())
+        self._log_scale_precedence(config, self._config)
         with self._state_lock:
             self._config = config
             self._session.config.max_gap_ns = config.max_gap_ns
@@ -264,6 +282,10 @@ class TartanVONode(Node):
             rebuilt = self._camera.update_camera_info(msg)
         except (CameraInfoError, MessageFieldError) as exc:
             self._drop("bad_camera_info", f"CameraInfo rejected (the last valid one stays in use): {exc}")
+            return
+        except Exception as exc:  # noqa: BLE001 - e.g. cv2.error building the maps: must not kill the executor
+            self._drop("bad_camera_info", f"CameraInfo rejected (the last valid one stays in use): unexpected "
+                                          f"{type(exc).__name__}: {exc}")
             return
         if rebuilt:
             with self._state_lock:  # after the model is replaced: see _admit_and_match
@@ -437,27 +459,54 @@ class TartanVONode(Node):
             self._last_stamp_ns = None
 
     def _finish(self, job: _MotionJob) -> None:
-        """Motion stage of one pair, then (in order, under the state lock) its publication."""
-        estimate: MotionEstimate = self._guarded(lambda: self._session.estimate(job.pair), job.generation)
-        with self._state_lock:  # counted and published under the lock: "processed" means its outputs are out
+        """Motion stage of one pair, then (in order, under the state lock) its publication; the path, the largest
+        message, is published after the lock is released (only this thread publishes it: the order is kept)."""
+        try:
+            estimate: MotionEstimate = self._guarded(lambda: self._session.estimate(job.pair), job.generation)
+        except FrameRejected:
+            with self._state_lock:
+                self._miss_step(job)
+            raise
+        with self._state_lock:  # published under the lock (the path just after): "processed" means its outputs are out
             if job.generation != self._generation:
                 self._stats.processed(estimate.inference_ms)
                 return  # reset (service or failure) while the pair was in flight: not part of the new trajectory
             try:
-                self._publish_motion(estimate, job.step_m, job.dt_ns, job.stamp_ns)
+                path = self._publish_motion(estimate, job.step_m, job.dt_ns, job.stamp_ns)
             except FrameRejected:
+                self._miss_step(job)
                 raise  # counted as its drop reason, not as processed
             except Exception:
                 if self.context.ok():
                     raise
-                # the context was shut down (SIGINT) while the pair was in flight: nowhere to publish, not a drop
-            self._stats.processed(estimate.inference_ms)
+                path = None  # the context was shut down (SIGINT) with the pair in flight: nowhere to publish, not a drop
+        if path is not None and self._path_pub is not None:
+            try:
+                self._path_pub.publish(path)
+            except Exception:
+                if self.context.ok():
+                    raise  # as above: a shut-down context is not a drop
+        self._stats.processed(estimate.inference_ms)
 
-    def _publish_motion(self, est: MotionEstimate, step_m: float, dt_ns: int, stamp_ns: int) -> None:
-        """Integrate one step; publish odom/pose/path/TF only if everything is finite. The state (pose, covariance)
-        changes only once everything is computed and finite: any failure before leaves it as it was."""
+    def _miss_step(self, job: _MotionJob) -> None:
+        """A pair of the current trajectory whose motion is lost (state lock held): the pose holds, its covariance
+        grows by ``missed_step_covariance(job.step_m)`` (no translation: the motion itself is unknown)."""
+        if job.generation != self._generation:
+            return
+        grown = propagate_pose_covariance(self._pose_cov, self._integrator.T_odom_base[:3, :3], np.zeros(3),
+                                          missed_step_covariance(job.step_m))
+        if np.all(np.isfinite(grown)):  # a step length too large to square would poison every later covariance
+            self._pose_cov = grown
+        self._stats.missed_step()
+
+    def _publish_motion(self, est: MotionEstimate, step_m: float, dt_ns: int, stamp_ns: int) -> Optional[Path]:
+        """Integrate one step; publish odom/pose/TF only if everything is finite, and return the Path to publish
+        (None without ``publish_path``). Every message is built before the state (pose, covariance, path) changes:
+        any failure until then leaves it as it was. Then the state is committed and the messages are published
+        (the camera did move: a publish error after that keeps the step)."""
         dt_s = dt_ns * 1e-9
         previous = self._integrator.T_odom_base.copy()
+        cfg = self._config
         try:
             T_odom_base, delta = self._integrator.step(est.T_prev_curr, step_m)
             k = inflation(est.texture_fraction, est.flow_median_px, est.epipolar_residual_px, est.translation_norm_raw)
@@ -467,25 +516,28 @@ class TartanVONode(Node):
             linear, angular = body_twist_from_step(delta, dt_s)
             if not all(np.all(np.isfinite(a)) for a in (T_odom_base, linear, angular, pose_cov, twist_cov)):
                 raise FrameRejected("non_finite_output", "pose, twist or covariance not finite: step discarded")
+            odom = odometry_msg(Odometry, T_odom_base, stamp_ns, cfg.odom_frame, cfg.base_frame, linear=linear,
+                                angular=angular, pose_covariance=pose_cov, twist_covariance=twist_cov)
+            pose = pose_stamped_msg(PoseStamped, T_odom_base, stamp_ns, cfg.odom_frame)
+            path = None
+            if self._path_pub is not None:
+                poses = [*self._path, pose][-cfg.path_max_length:]  # as the bounded deque after the append
+                path = Path(header=pose.header, poses=poses)
+            tf = None
+            if self._tf_broadcaster is not None:
+                tf = transform_stamped_msg(TransformStamped, T_odom_base, stamp_ns, cfg.odom_frame, cfg.base_frame)
         except BaseException:
             self._integrator.T_odom_base = previous
             raise
         self._pose_cov = pose_cov
-        cfg = self._config
-        self._odom_pub.publish(
-            odometry_msg(Odometry, T_odom_base, stamp_ns, cfg.odom_frame, cfg.base_frame, linear=linear,
-                         angular=angular, pose_covariance=pose_cov, twist_covariance=twist_cov)
-        )
-        pose = pose_stamped_msg(PoseStamped, T_odom_base, stamp_ns, cfg.odom_frame)
-        self._pose_pub.publish(pose)
-        if self._path_pub is not None:
+        if path is not None:
             self._path.append(pose)
-            self._path_pub.publish(Path(header=pose.header, poses=list(self._path)))
-        if self._tf_broadcaster is not None:
-            self._tf_broadcaster.sendTransform(
-                transform_stamped_msg(TransformStamped, T_odom_base, stamp_ns, cfg.odom_frame, cfg.base_frame)
-            )
+        self._odom_pub.publish(odom)
+        self._pose_pub.publish(pose)
+        if tf is not None:
+            self._tf_broadcaster.sendTransform(tf)
         self._stats.published(time.monotonic())
+        return path
 
     def _resolve_extrinsic(self, camera_frame: str) -> None:
         """Once: take T_base_cam from TF (base_frame <- image frame_id) if possible, else keep the parameter."""
@@ -505,7 +557,15 @@ class TartanVONode(Node):
             self.get_logger().warning(f"no TF {self._config.base_frame} <- {camera_frame} ({exc}): using the camera_to_base parameter")
             return
         t, q = tf.transform.translation, tf.transform.rotation
-        T_base_cam = make_transform(matrix_from_quat_xyzw([q.x, q.y, q.z, q.w]), [t.x, t.y, t.z])
+        try:
+            translation = [t.x, t.y, t.z]
+            if not all(np.isfinite(translation)):
+                raise ValueError(f"translation {translation} is not finite")
+            T_base_cam = make_transform(matrix_from_quat_xyzw([q.x, q.y, q.z, q.w]), translation)
+        except ValueError as exc:  # e.g. an all-zero quaternion
+            self.get_logger().warning(f"unusable TF {self._config.base_frame} <- {camera_frame} ({exc}): "
+                                      "using the camera_to_base parameter")
+            return
         with self._state_lock:
             self._integrator.T_base_cam = T_base_cam
         self.get_logger().info(f"camera extrinsic from TF {self._config.base_frame} <- {camera_frame}")

@@ -18,6 +18,15 @@ through each composition ``p' = p + R t``, ``R' = R dR`` (R = orientation before
 ``P' = F P F^T + G S G^T`` with ``F = [[I, -[R t]x], [0, I]]`` (orientation error moves the new position) and
 ``G = blockdiag(R, R)`` (step noise rotated into odom). It only grows, as for any odometry; the node's reset
 service sets it back to zero.
+
+A missed step (a pair admitted but its motion lost: the network failed on it, no essential matrix, a non-finite
+result) leaves the pose where it was and propagates, with ``t = 0``, the covariance of an unknown motion of the
+order of one step:
+
+    sigma_t = step_m                                                            (m, per axis)
+    sigma_r = MISSED_STEP_ROTATION_RAD = 0.1                                    (rad, per axis)
+
+(0.1 rad is ~6 deg per frame: a fast turn at 20-30 Hz.)
 """
 from __future__ import annotations
 
@@ -38,6 +47,8 @@ NORM_REF = 0.02
 """Raw (de-normalised) network translation norm below which the direction is considered ill-defined."""
 K_MAX = 1.0e4
 """Upper bound of the inflation factor (keeps covariances finite)."""
+MISSED_STEP_ROTATION_RAD = 0.1
+"""Per-axis rotation std (rad) of a missed step: ~6 deg per frame, a fast turn at 20-30 Hz."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +78,12 @@ def step_covariance(params: CovarianceParams, step_m: float, k: float) -> FloatA
     sigma_t = k * (params.translation_rel * abs(step_m) + params.translation_floor_m)
     sigma_r = k * params.rotation_rad
     return np.diag([sigma_t**2] * 3 + [sigma_r**2] * 3)
+
+
+def missed_step_covariance(step_m: float) -> FloatArray:
+    """Diagonal 6x6 covariance (body frame) of a step of length ``step_m`` whose motion is unknown: ``step_m`` per
+    translation axis (m, or steps without scale), ``MISSED_STEP_ROTATION_RAD`` per rotation axis."""
+    return np.diag([float(step_m) ** 2] * 3 + [MISSED_STEP_ROTATION_RAD**2] * 3)
 
 
 def twist_covariance(step_cov: FloatArray, dt_s: float) -> FloatArray:

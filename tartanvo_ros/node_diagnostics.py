@@ -45,6 +45,8 @@ class Snapshot:
     gap_restarts: int
     resets: int
     camera_model_builds: int
+    missed_steps: int
+    """Pairs admitted whose motion was lost (their drop is counted too): the pose held, its covariance grew."""
 
 
 class NodeStats:
@@ -54,7 +56,7 @@ class NodeStats:
         self._lock = threading.Lock()
         self._drops: Dict[str, int] = {r: 0 for r in DROP_REASONS}
         self._received = self._processed = self._published = 0
-        self._gap_restarts = self._resets = self._camera_model_builds = 0
+        self._gap_restarts = self._resets = self._camera_model_builds = self._missed_steps = 0
         self._in_times: Deque[float] = deque(maxlen=4096)
         self._out_times: Deque[float] = deque(maxlen=4096)
         self._inference_ms: Deque[float] = deque(maxlen=50)
@@ -95,6 +97,10 @@ class NodeStats:
         with self._lock:
             self._camera_model_builds += 1
 
+    def missed_step(self) -> None:
+        with self._lock:
+            self._missed_steps += 1
+
     def should_log(self, key: str, now_s: float, period_s: float = 5.0) -> bool:
         """Throttle per key: True at most once per ``period_s`` for each key."""
         with self._lock:
@@ -119,6 +125,7 @@ class NodeStats:
                 gap_restarts=self._gap_restarts,
                 resets=self._resets,
                 camera_model_builds=self._camera_model_builds,
+                missed_steps=self._missed_steps,
             )
 
     def status(self, snap: Snapshot) -> Tuple[int, str]:
@@ -150,6 +157,7 @@ def key_values(snap: Snapshot, model_info: Mapping[str, str]) -> List[Tuple[str,
         ("gap_restarts", str(snap.gap_restarts)),
         ("resets", str(snap.resets)),
         ("camera_model_builds", str(snap.camera_model_builds)),
+        ("missed_steps", str(snap.missed_steps)),
         ("dropped_total", str(sum(snap.drops.values()))),
     ]
     kv += [(f"dropped_{reason}", str(count)) for reason, count in snap.drops.items()]

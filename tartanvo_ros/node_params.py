@@ -24,6 +24,9 @@ from .network.onnx_backend import BACKENDS
 FloatArray = npt.NDArray[np.float64]
 ParamValue = Union[bool, int, float, str, Sequence[float]]
 
+MAX_PATH_LENGTH = 10_000
+"""Most poses ``/tartanvo/path`` may keep: rclpy converts every pose of every Path it publishes, ~3-5 ms per 1000
+poses on the 2-core development host (measured: 10000 poses ~35 ms a frame, 100000 ~0.4-0.6 s)."""
 DEFAULT_CAMERA_TO_BASE: Tuple[float, ...] = (0.0, 0.0, 0.0, -math.pi / 2, 0.0, -math.pi / 2)
 """x, y, z (m), roll, pitch, yaw (rad) of the optical frame in base_link: camera looks along base x, no offset."""
 
@@ -74,7 +77,8 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("use_tf_extrinsic", True, "Look up base_frame <- image frame_id once in TF (only if tf2_ros is importable)"),
     ParamSpec("publish_tf", True, "Broadcast odom_frame -> base_frame on /tf (only if tf2_ros is importable)"),
     ParamSpec("publish_path", False, "Publish /tartanvo/path (nav_msgs/Path)"),
-    ParamSpec("path_max_length", 1000, "Poses kept in /tartanvo/path (oldest dropped)", int_range=(1, 100000)),
+    ParamSpec("path_max_length", 1000, "Poses kept in /tartanvo/path (oldest dropped); publishing the path costs "
+              "~3-5 ms a frame per 1000 poses", int_range=(1, MAX_PATH_LENGTH)),
     ParamSpec("image_transport", "raw",
               "Transport of the image input: 'raw' (sensor_msgs/Image on 'image') or 'compressed' "
               "(sensor_msgs/CompressedImage, JPEG or PNG, on the resolved 'image' topic + '/compressed', as "
@@ -103,10 +107,10 @@ PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("scale_odometry_type", "odometry",
               "Message type on 'speed' for scale_source=odometry: 'odometry' (nav_msgs/Odometry) or 'twist' "
               "(geometry_msgs/TwistStamped)", choices=("odometry", "twist")),
-    ParamSpec("fixed_speed_mps", 0.0, "scale_source=fixed: step length = this speed (m/s) times dt",
-              read_only=False, float_range=(0.0, 100.0)),
-    ParamSpec("fixed_step_m", 0.0, "scale_source=fixed: step length per frame (m); set this or fixed_speed_mps",
-              read_only=False, float_range=(0.0, 100.0)),
+    ParamSpec("fixed_speed_mps", 0.0, "scale_source=fixed: step length = this speed (m/s) times dt; takes precedence "
+              "over fixed_step_m when both are > 0", read_only=False, float_range=(0.0, 100.0)),
+    ParamSpec("fixed_step_m", 0.0, "scale_source=fixed: step length per frame (m), used when fixed_speed_mps is 0 "
+              "(at least one of them > 0)", read_only=False, float_range=(0.0, 100.0)),
     ParamSpec("scale_timeout_s", 0.5,
               "topic/odometry scale older than this (s) relative to the image (odometry) or received this long "
               "ago (topic) is not used: the frame is dropped as 'no_scale'", read_only=False,
@@ -249,10 +253,8 @@ def config_from_values(values: Mapping[str, ParamValue]) -> NodeConfig:
     elif 0 < min(fx, fy) < MIN_FOCAL_PX:
         problems.append(f"fx and fy must be at least {MIN_FOCAL_PX:g} px (as a CameraInfo's), got fx={fx}, fy={fy}")
     speed, step = float(merged["fixed_speed_mps"]), float(merged["fixed_step_m"])  # type: ignore[arg-type]
-    if merged["scale_source"] == "fixed" and (speed > 0) == (step > 0):
-        problems.append(
-            f"scale_source=fixed needs exactly one of fixed_speed_mps, fixed_step_m > 0, got {speed} and {step}"
-        )
+    if merged["scale_source"] == "fixed" and not (speed > 0 or step > 0):
+        problems.append(f"scale_source=fixed needs fixed_speed_mps or fixed_step_m > 0, got {speed} and {step}")
     if problems:
         raise ConfigError("; ".join(problems))
     return NodeConfig(

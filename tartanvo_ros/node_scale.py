@@ -1,7 +1,7 @@
 """Metric length of each VO step from the configured scale source (no ROS imports).
 
 - ``none``: 1.0 per step (unit-length steps: the trajectory is up to an unknown scale);
-- ``fixed``: ``fixed_step_m`` per frame, or ``fixed_speed_mps * dt``;
+- ``fixed``: ``fixed_speed_mps * dt`` if ``fixed_speed_mps > 0`` (it takes precedence), else ``fixed_step_m`` per frame;
 - ``topic``: the latest ``std_msgs/Float32`` (metres of this step, as the original ROS 1 node), if it was
   received less than ``timeout_ns`` ago (receive time, ``time.monotonic_ns``);
 - ``odometry``: the distance travelled between the two frames' stamps by the speed ``|linear velocity|`` of the
@@ -88,7 +88,7 @@ class ScaleSource:
         if self.mode == "none":
             return 1.0
         if self.mode == "fixed":
-            return self.fixed_step_m if self.fixed_step_m > 0 else self.fixed_speed_mps * dt_ns * 1e-9
+            return self.fixed_speed_mps * dt_ns * 1e-9 if self.fixed_speed_mps > 0 else self.fixed_step_m
         if self.mode == "topic":
             topic = self._topic
             if topic is None:

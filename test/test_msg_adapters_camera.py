@@ -302,6 +302,20 @@ def test_camera_info_errors(flavor: str, fields: dict[str, Any], match: str) -> 
         CameraModel.from_camera_info(camera_info(flavor, **fields))
 
 
+def test_camera_info_size_is_bounded_by_the_compressed_image_pixel_bound(flavor: str) -> None:
+    """A CameraInfo claiming more than MAX_DECODED_PIXELS is refused before any map is built; the bound is accepted."""
+    from msg_adapters.compressed import MAX_DECODED_PIXELS
+
+    side = 8192  # 8192 x 8192 = 64 Mpx, exactly the bound
+    assert side * side == MAX_DECODED_PIXELS
+    model = CameraModel.from_camera_info(camera_info(flavor, width=side, height=side))
+    assert (model.width, model.height) == (side, side)
+    with pytest.raises(CameraInfoError, match=f"size 8192x8193 is more than {MAX_DECODED_PIXELS} pixels"):
+        CameraModel.from_camera_info(camera_info(flavor, width=side, height=side + 1))
+    with pytest.raises(CameraInfoError, match="size 10000000x10000000 is more than"):
+        msg_adapters.usable_camera_model(camera_info(flavor, width=10_000_000, height=10_000_000), rectified=False)
+
+
 @pytest.mark.parametrize("distortion_model", ["plumb_bob", "rational_polynomial", "equidistant"])
 def test_known_distortion_model_with_empty_d_is_no_distortion(flavor: str, distortion_model: str) -> None:
     """Drivers that publish ``plumb_bob`` with an empty D mean no distortion (image_geometry reads it so)."""

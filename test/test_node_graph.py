@@ -205,7 +205,7 @@ def test_parameter_changes_are_validated(make_graph):
     assert g.node._session.config.max_gap_ns == 2_500_000_000
     g2 = make_graph({"scale_source": "fixed", "fixed_step_m": 0.2})
     bad = g2.node.set_parameters([Parameter("fixed_step_m", value=0.0)])[0]  # would leave fixed without a value
-    assert not bad.successful and "exactly one" in bad.reason
+    assert not bad.successful and "needs fixed_speed_mps or fixed_step_m > 0" in bad.reason
     assert g2.node._scale.fixed_step_m == 0.2
 
 

@@ -53,8 +53,7 @@ def test_defaults_are_valid_and_default_extrinsic_is_the_optical_relation():
         ({"max_gap_s": -1.0}, "max_gap_s"),
         ({"fx": 300.0}, "fx and fy"),
         ({"fx": 1e-4, "fy": 1e-4}, "at least 0.001 px"),
-        ({"scale_source": "fixed"}, "exactly one"),
-        ({"scale_source": "fixed", "fixed_speed_mps": 1.0, "fixed_step_m": 0.1}, "exactly one"),
+        ({"scale_source": "fixed"}, "needs fixed_speed_mps or fixed_step_m > 0"),
         ({"camera_to_base": [0.0, 0.0, 1.0]}, "6 values"),
         ({"camera_to_base": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]}, "zero norm"),
         ({"camera_to_base": [0.0, float("inf"), 0.0, 0.0, 0.0, 0.0]}, "finite"),
@@ -69,8 +68,10 @@ def test_bad_values_are_rejected_with_a_reason(values, fragment):
         config_from_values(values)
 
 
-def test_fixed_scale_with_one_value_is_accepted():
+def test_fixed_scale_with_one_or_both_values_is_accepted():
     assert config_from_values({"scale_source": "fixed", "fixed_step_m": 0.1}).fixed_step_m == 0.1
+    both = config_from_values({"scale_source": "fixed", "fixed_speed_mps": 1.0, "fixed_step_m": 0.1})
+    assert (both.fixed_speed_mps, both.fixed_step_m) == (1.0, 0.1)
 
 
 def test_camera_to_base_rpy_and_quaternion_agree():
@@ -187,6 +188,7 @@ def test_stats_counters_rates_and_key_values():
         stats.published(100.0 + 0.2 * i)
     stats.drop("stale")
     stats.drop("size_mismatch")
+    stats.missed_step()
     with pytest.raises(KeyError, match="unknown drop reason"):
         stats.drop("whatever")
     snap = stats.snapshot(101.0)
@@ -195,7 +197,7 @@ def test_stats_counters_rates_and_key_values():
     assert snap.inference_ms_mean == pytest.approx(22.0) and snap.inference_ms_last == 24.0
     kv = dict(key_values(snap, {"checkpoint": "/x.pt", "matcher": "dis"}))
     assert kv["dropped_size_mismatch"] == "1" and kv["dropped_stale"] == "1" and kv["dropped_total"] == "2"
-    assert kv["model_checkpoint"] == "/x.pt" and kv["model_matcher"] == "dis"
+    assert kv["model_checkpoint"] == "/x.pt" and kv["model_matcher"] == "dis" and kv["missed_steps"] == "1"
     assert {f"dropped_{r}" for r in DROP_REASONS} <= set(kv)
     level, message = stats.status(snap)
     assert level == WARN and "size_mismatch" in message
@@ -213,6 +215,8 @@ def test_scale_sources():
     assert ScaleSource("none").step_m(10**8, 0, 0) == 1.0 and not ScaleSource("none").metric
     assert ScaleSource("fixed", fixed_step_m=0.3).step_m(10**8, 0, 0) == 0.3
     assert ScaleSource("fixed", fixed_speed_mps=2.0).step_m(50_000_000, 0, 0) == pytest.approx(0.1)
+    both = ScaleSource("fixed", fixed_speed_mps=2.0, fixed_step_m=0.3)
+    assert both.step_m(50_000_000, 0, 0) == pytest.approx(0.1)  # fixed_speed_mps takes precedence
     topic = ScaleSource("topic", timeout_ns=10**9)
     with pytest.raises(ScaleUnavailable, match="no message"):
         topic.step_m(10**8, 0, 0)

@@ -76,3 +76,41 @@ def test_context_shut_down_during_the_wait_ends_spinning_quietly(monkeypatch):
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
     assert errors == []
+
+
+@pytest.mark.parametrize("executor_kind", ["single", "multi"])
+def test_stop_raises_when_a_callback_outlasts_the_timeout(executor_kind):
+    """A callback still running when ``stop`` times out (in the spin thread itself, or in a MultiThreadedExecutor's
+    pool): ``stop`` raises naming it instead of returning as if the executor could be shut down."""
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+
+    from tartanvo_ros.spinning import SpinStopTimeout
+
+    callback_s, timeout_s = 1.0, 0.2
+    with _context_and_thread_errors() as (ctx, errors):
+        node = rclpy.create_node("spin_timeout_test", context=ctx)
+        entered, done = threading.Event(), threading.Event()
+
+        def slow() -> None:
+            timer.cancel()
+            entered.set()
+            time.sleep(callback_s)
+            done.set()
+
+        timer = node.create_timer(0.01, slow)
+        multi = executor_kind == "multi"
+        executor = MultiThreadedExecutor(2, context=ctx) if multi else SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        spinner = SpinThread(executor)
+        spinner.start()
+        assert entered.wait(5.0)
+        start = time.monotonic()
+        match = r"1 callback\(s\) .* still running" if multi else "still inside the executor"
+        with pytest.raises(SpinStopTimeout, match=match):
+            spinner.stop(timeout_s=timeout_s)
+        assert time.monotonic() - start < callback_s and not done.is_set()
+        assert done.wait(5.0)
+        spinner.stop()  # the callback has returned: now it stops
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+    assert errors == []
