@@ -76,7 +76,8 @@ def _read(path: Path) -> Any:
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        if "unsupported global" not in str(exc).lower():  # garbage ("Unsupported operand", "invalid load key")
+        message = str(exc).lower()  # a refused global: "Unsupported global" (recent torch), "Unsupported class" (older)
+        if "unsupported global" not in message and "unsupported class" not in message:  # garbage: "invalid load key"
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise CheckpointError(f"cannot read {path}: corrupt or not a PyTorch checkpoint ({first})") from exc
         raise CheckpointError(

@@ -53,7 +53,8 @@ class MotionEstimate:
     """Relative motion between two frames, plus the evidence the covariance model uses."""
 
     T_prev_curr: FloatArray
-    """Pose of the current optical frame in the previous one; translation has unit length."""
+    """Pose of the current optical frame in the previous one; translation has unit length (zero if the network's
+    translation vanishes, norm <= ``ZERO_TRANSLATION_NORM``)."""
     translation_norm_raw: float
     """Norm of the de-normalised network translation before it was made unit length (a confidence cue)."""
     flow_median_px: float
@@ -177,8 +178,13 @@ def recommended_torch_threads(model: VONet, cpu_count: Optional[int] = None) -> 
     return max(1, cpu_count if cpu_count is not None else (os.cpu_count() or 1))
 
 
+ZERO_TRANSLATION_NORM = 1e-12
+"""De-normalised network translation norm at or below which the direction is undefined: a zero translation."""
+
+
 def motion_from_network_output(pose_normalised: npt.ArrayLike, pose_std: "tuple[float, ...]") -> "tuple[FloatArray, float]":
-    """(6,) network output -> (T_prev_curr in the optical frame with unit translation, raw translation norm).
+    """(6,) network output -> (T_prev_curr in the optical frame with unit translation, or zero where it vanishes; raw
+    translation norm).
 
     The network predicts ``[t, r] / pose_std`` in the TartanAir frame (x forward, y right, z down),
     with ``r`` a rotation vector and the motion ``T_t^-1 T_{t+1}``.
@@ -186,7 +192,7 @@ def motion_from_network_output(pose_normalised: npt.ArrayLike, pose_std: "tuple[
     p = np.asarray(pose_normalised, dtype=np.float64).reshape(6) * np.asarray(pose_std, dtype=np.float64)
     t, r = p[:3], p[3:]
     norm = float(np.linalg.norm(t))
-    direction = t / norm if norm > 1e-12 else np.zeros(3)
+    direction = t / norm if norm > ZERO_TRANSLATION_NORM else np.zeros(3)
     T_tartan = make_transform(matrix_from_rotvec(r), direction)
     return change_basis(T_tartan, R_TARTAN_OPTICAL.T), norm
 

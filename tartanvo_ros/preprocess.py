@@ -13,6 +13,9 @@ Intrinsics layer, the published rule: ``Kx = (x - ox + 0.5) / fx``, ``Ky = (y - 
 ``ox = 320`` for 640 columns), i.e. ``ox = cx + 0.5``: in our convention ``Kx = (x - cx) / fx``, the
 normalised coordinate of each pixel centre. Built at full resolution and resized to 1/4 (160x112)
 bilinearly; at 1/4 resolution that is exactly ``Kx(xq) = (4 xq + 1.5 - cx) / fx``.
+The authors' ROS node and EuRoC script pass a calibration's ``cx`` straight in as ``ox`` (their layer is then
+half a pixel, ``0.5 / fx``, from ours); we keep the reading of their training data, where ``ox = 320`` is the
+centre of 640 columns.
 A resize by ``s`` maps ``(fx, cx) -> (s fx, s (cx + 0.5) - 0.5)`` (OpenCV's pixel-centre rule) and a
 crop at ``x0`` maps ``cx -> cx - x0``.
 """

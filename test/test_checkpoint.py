@@ -48,6 +48,20 @@ def test_official_layout_with_dataparallel_prefix(tmp_path, official_state, lega
     assert_weights_equal(load_checkpoint(path), official_state)
 
 
+@pytest.mark.parametrize("legacy", [False, True], ids=["zip", "legacy-pytorch-1.4"])
+def test_official_layout_saved_from_a_gpu_loads_on_the_cpu(tmp_path, official_state, legacy, monkeypatch):
+    """The released file was most likely saved from CUDA: its storages are tagged ``cuda:0``. Loading maps them to the
+    CPU (on a machine without a GPU, where deserialising onto CUDA would fail)."""
+    path = tmp_path / "gpu.pkl"
+    with monkeypatch.context() as m:
+        m.setattr(torch.serialization, "location_tag", lambda storage: "cuda:0")
+        torch.save({f"module.{k}": v for k, v in official_state.items()}, path, _use_new_zipfile_serialization=not legacy)
+    locations: list = []
+    torch.load(path, weights_only=True, map_location=lambda storage, loc: locations.append(loc) or storage)
+    assert set(locations) == {"cuda:0"}  # the file does name CUDA
+    assert_weights_equal(load_checkpoint(path), official_state)
+
+
 def test_model_contract_shapes(official_file):
     model = load_checkpoint(official_file)
     with torch.inference_mode():

@@ -11,7 +11,7 @@ import copy
 import numpy as np
 import pytest
 import torch
-from golden import REL_TOL, golden_outputs, rel_error
+from golden import GPU_REL_TOL, golden_outputs, rel_error
 
 from tartanvo_ros.device import resolve_device
 
@@ -32,8 +32,8 @@ def test_the_network_on_the_gpu_gives_the_golden_and_the_cpus_outputs(golden_mod
         flow_cpu, pose_cpu = golden_model(*golden_inputs)
     assert flow.device.type == pose.device.type == "cuda"
     expected = golden_outputs()
-    assert rel_error(flow.cpu().numpy(), expected["flow"]) < REL_TOL
-    assert rel_error(pose.cpu().numpy(), expected["pose"]) < REL_TOL
+    assert rel_error(flow.cpu().numpy(), expected["flow"]) < GPU_REL_TOL
+    assert rel_error(pose.cpu().numpy(), expected["pose"]) < GPU_REL_TOL
     assert rel_error(flow.cpu().numpy(), flow_cpu.numpy()) < 1e-4
     assert rel_error(pose.cpu().numpy(), pose_cpu.numpy()) < 1e-4
 
