@@ -33,7 +33,7 @@
     publish_tf: true
     # Publish /tartanvo/path (nav_msgs/Path)
     publish_path: false
-    # Poses kept in /tartanvo/path (oldest dropped); publishing the path costs ~3-5 ms per 1000 poses a frame (README)
+    # Poses kept in /tartanvo/path (oldest dropped); publishing the path costs ~3-5 ms a frame per 1000 poses
     path_max_length: 1000
     # Transport of the image input: 'raw' (sensor_msgs/Image on 'image') or 'compressed' (sensor_msgs/CompressedImage, JPEG or PNG, on the resolved 'image' topic + '/compressed', as image_transport names it)
     image_transport: "raw"

@@ -123,8 +123,8 @@ class CameraModel:
         """Model of a CameraInfo (rclpy, rosbags; ROS 1 upper-case K/D/R/P too).
 
         Binning 0 means 1, an all-zero ROI means the full image, an all-zero R means identity and an all-zero P
-        means ``[K | 0]``. A zero size or one over ``MAX_DECODED_PIXELS`` (64 Mpx, the bound on compressed images:
-        rectification maps of that size take hundreds of MB), an all-zero K (uncalibrated), bad focal lengths, an
+        means ``[K | 0]``. A zero size, a published size (after ROI and binning) over ``MAX_DECODED_PIXELS`` (64 Mpx, the bound on
+        compressed images: rectification maps of that size take hundreds of MB), an all-zero K (uncalibrated), bad focal lengths, an
         unknown distortion model, a wrong number of D coefficients or an ROI outside the image raise
         :class:`CameraInfoError`.
         """
@@ -132,9 +132,6 @@ class CameraModel:
         full_height = get_int_field(msg, "height")
         if full_width == 0 or full_height == 0:
             raise CameraInfoError(f"CameraInfo has zero size: width={full_width}, height={full_height}")
-        if full_width * full_height > MAX_DECODED_PIXELS:
-            raise CameraInfoError(f"CameraInfo size {full_width}x{full_height} is more than {MAX_DECODED_PIXELS} "
-                                  "pixels (MAX_DECODED_PIXELS, 64 Mpx)")
         k = get_float_array_field(msg, ("k", "K"), 9)
         _check_finite("k", k)
         if not np.any(k):
@@ -161,6 +158,9 @@ class CameraModel:
         width, height = roi[2] // binning_x, roi[3] // binning_y
         if width == 0 or height == 0:
             raise CameraInfoError(f"ROI {roi} with binning ({binning_x}, {binning_y}) leaves an empty image")
+        if width * height > MAX_DECODED_PIXELS:  # the size of the published images, which the maps are built at
+            raise CameraInfoError(f"CameraInfo image size {width}x{height} (after ROI and binning) is more than "
+                                  f"{MAX_DECODED_PIXELS} pixels (MAX_DECODED_PIXELS, 64 Mpx)")
         adjust = np.diag([1.0 / binning_x, 1.0 / binning_y, 1.0]) @ np.array(
             [[1.0, 0.0, -roi[0]], [0.0, 1.0, -roi[1]], [0.0, 0.0, 1.0]]
         )

@@ -4,10 +4,10 @@
 # through the same pipeline the node runs with the bundled default model, and print the scores.
 # Results land in out/demo/ (metrics.json, summary.md, TUM trajectories, plots, an MCAP bag).
 set -euo pipefail
+OUT="$(realpath -m "${OUT:-$(dirname "$0")/../out}")"  # a relative OUT= is the caller's, not the repository's
 cd "$(dirname "$0")/.."
 bash scripts/setup_env.sh
 VENV="${VENV:-.venv}"
-OUT="${OUT:-out}"
 "$VENV/bin/tartanvo-synth" sample --out "$OUT/sample" --frames "${FRAMES:-200}"
 "$VENV/bin/tartanvo-replay" "$OUT/sample" --out "$OUT/demo"
 echo

@@ -81,6 +81,7 @@ from .network.onnx_backend import OnnxEncoder, OnnxPoseNet, wants_onnxruntime
 from .network.pwcnet import FLOW_NORM
 from .pipeline import PipelineConfig, VOSession, pipelined, recommended_torch_threads, use_recommended_opencv_threads
 from .preprocess import Intrinsics
+from .bench_node import DOMAIN_ID
 from .cpuinfo import cpu_info, cpu_times, steal_percent
 from .runtime import keep_freed_memory
 
@@ -470,6 +471,11 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def _mib(value: Optional[float]) -> str:
+    """``"406 MiB"``, or ``"n/a"`` where the size could not be read (``/proc`` unreadable)."""
+    return "n/a" if value is None else f"{value:.0f} MiB"
+
+
 def _worker(args: "tuple[str, int, str, int]", queue: "mp.Queue[Dict[str, Any]]") -> None:
     queue.put(run_case(*args))
 
@@ -643,6 +649,8 @@ def main(argv: "List[str] | None" = None) -> int:
                         help="frames of the node measurement (default 300: a p99 of ~300 latencies)")
     parser.add_argument("--node-rate-hz", type=float, default=10.0,
                         help="camera rate of the node measurement (10: below the node's capacity, so latency is not queueing)")
+    parser.add_argument("--node-domain-id", type=int, default=DOMAIN_ID, choices=range(0, 233), metavar="ID",
+                        help=f"ROS domain of the node measurement (default {DOMAIN_ID}; localhost-only discovery either way)")
     parser.add_argument("--json", help="also write all results to this JSON file")
     args = parser.parse_args(argv)
     try:
@@ -696,14 +704,14 @@ def main(argv: "List[str] | None" = None) -> int:
     if args.node:
         from .bench_node import run_node_benchmark
 
-        node_result = run_node_benchmark(frames=args.node_frames, rate_hz=args.node_rate_hz)
+        node_result = run_node_benchmark(frames=args.node_frames, rate_hz=args.node_rate_hz, domain_id=args.node_domain_id)
         before, after = node_result["pipeline_compute_ms_before_after"]
         print(
             f"node end to end (image published -> odometry received, DDS localhost, {node_result['rate_hz']:.0f} Hz, "
             f"{node_result['latency_samples']} latencies after the warm-up): "
             f"p50 {node_result['latency_ms_p50']:.1f} ms, p99 {node_result['latency_ms_p99']:.1f} ms, "
             f"{node_result['odometry_received']}/{node_result['frames_published'] - 1} odometry messages, "
-            f"node peak RSS {node_result['node_peak_rss_mb']:.0f} MiB; pipeline compute on the same frames "
+            f"node peak RSS {_mib(node_result['node_peak_rss_mb'])}; pipeline compute on the same frames "
             f"{node_result['pipeline_compute_ms_median']:.1f} ms (median back to back: {before:.1f} before, {after:.1f} after "
             f"the node): p99 = {node_result['p99_over_compute']:.2f}x compute; the node's "
             f"own inference {node_result['node_inference_ms_mean']:.1f} ms: p99 = {node_result['p99_over_node_inference']:.2f}x"

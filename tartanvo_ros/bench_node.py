@@ -16,8 +16,9 @@ the paced compute's own p99 over the back-to-back compute times the node's p99 o
 during the stream and during the paced reference (``host_steal_pct``, ``paced_host_steal_pct``; ``cpuinfo``) tells
 a run on a busy virtual-machine host from one on a quiet host.
 
-Isolation: an existing ``ROS_DOMAIN_ID`` is kept (else ``DOMAIN_ID``), and the node's outputs are remapped to
-``/tartanvo_bench_<pid>/...``, so two runs on one host do not see each other's odometry.
+Isolation: localhost-only discovery in its own ``ROS_DOMAIN_ID`` (``DOMAIN_ID`` unless told another; never the
+caller's, which may be a robot's), the node's topics remapped to ``/tartanvo_bench_<pid>/...`` and its TF broadcast
+off, so two runs on one host do not see each other's odometry and nothing lands on a running robot's ``/tf``.
 """
 from __future__ import annotations
 
@@ -32,7 +33,8 @@ import numpy as np
 
 from .cpuinfo import cpu_times, steal_percent
 
-DOMAIN_ID = "41"
+DOMAIN_ID = 41
+"""The benchmark's ROS domain (``tartanvo-bench --node-domain-id``)."""
 
 
 def latency_split(latency_p99_ms: float, compute_ms: float, paced_p99_ms: float) -> Dict[str, float]:
@@ -61,10 +63,13 @@ def _peak_rss_mb(pid: int) -> Optional[float]:
     return None
 
 
-def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str = "", warmup: int = 5) -> Dict[str, Any]:
-    """Latency statistics (ms) of the node on a synthetic stream; see the module docstring."""
+def run_node_benchmark(
+    frames: int = 300, rate_hz: float = 10.0, checkpoint: str = "", warmup: int = 5, domain_id: int = DOMAIN_ID
+) -> Dict[str, Any]:
+    """Latency statistics (ms) of the node on a synthetic stream, in ROS domain ``domain_id``; see the module
+    docstring."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.setdefault("ROS_DOMAIN_ID", DOMAIN_ID)
+    os.environ["ROS_DOMAIN_ID"] = str(domain_id)
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
@@ -82,7 +87,8 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
 
     ns = f"/tartanvo_bench_{os.getpid()}"
     args = [sys.executable, "-m", "tartanvo_ros.node", "--ros-args", "-r", f"image:={ns}/image",
-            "-r", f"camera_info:={ns}/camera_info", "-r", f"/tartanvo/odom:={ns}/odom", "-r", f"/diagnostics:={ns}/diagnostics"]
+            "-r", f"camera_info:={ns}/camera_info", "-r", f"/tartanvo/odom:={ns}/odom", "-r", f"/tartanvo/pose:={ns}/pose",
+            "-r", f"/diagnostics:={ns}/diagnostics", "-p", "publish_tf:=false", "-p", "publish_path:=false"]
     if checkpoint:
         args += ["-p", f"checkpoint:={checkpoint}"]
     log = tempfile.TemporaryFile()  # the node's log: a pipe nobody reads would block the node once full
@@ -157,7 +163,11 @@ def run_node_benchmark(frames: int = 300, rate_hz: float = 10.0, checkpoint: str
         node.destroy_node()
         rclpy.shutdown(context=context)
         node_proc.terminate()
-        node_proc.wait(timeout=10)
+        try:
+            node_proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:  # never leave the node running
+            node_proc.kill()
+            node_proc.wait()
         log.close()
     compute_after_ms = _pipeline_compute_ms(gray, k, model)
     compute_ms = 0.5 * (compute_before_ms + compute_after_ms)

@@ -166,6 +166,8 @@ class TartanVONode(Node):
         self._camera_epoch = 0  # bumped (state lock held) after each camera model change that restarts pairing
         self._slot: LatestSlot[ImageMsg] = LatestSlot()
         self._path: Deque[PoseStamped] = deque(maxlen=self._config.path_max_length)
+        self._path_lock = threading.Lock()  # taken before the state lock: a path built before a reset is not published after it
+        self._path_epoch = 0  # bumped by ~/reset (both locks held)
         self._create_interfaces(self._config)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
@@ -332,8 +334,9 @@ class TartanVONode(Node):
             self._drop("bad_scale", reason)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        with self._state_lock:
+        with self._path_lock, self._state_lock:
             self._generation += 1  # a pair in flight belongs to the old trajectory
+            self._path_epoch += 1  # and so does a path built but not yet published
             self._session.reset()
             self._integrator.reset()
             self._pose_cov = np.zeros((6, 6))
@@ -468,6 +471,7 @@ class TartanVONode(Node):
                 self._miss_step(job)
             raise
         with self._state_lock:  # published under the lock (the path just after): "processed" means its outputs are out
+            path_epoch = self._path_epoch
             if job.generation != self._generation:
                 self._stats.processed(estimate.inference_ms)
                 return  # reset (service or failure) while the pair was in flight: not part of the new trajectory
@@ -481,11 +485,13 @@ class TartanVONode(Node):
                     raise
                 path = None  # the context was shut down (SIGINT) with the pair in flight: nowhere to publish, not a drop
         if path is not None and self._path_pub is not None:
-            try:
-                self._path_pub.publish(path)
-            except Exception:
-                if self.context.ok():
-                    raise  # as above: a shut-down context is not a drop
+            with self._path_lock:
+                try:
+                    if path_epoch == self._path_epoch:  # no ~/reset since it was built
+                        self._path_pub.publish(path)
+                except Exception:
+                    if self.context.ok():
+                        raise  # as above: a shut-down context is not a drop
         self._stats.processed(estimate.inference_ms)
 
     def _miss_step(self, job: _MotionJob) -> None:

@@ -11,9 +11,10 @@ import torch
 DATA = Path(__file__).resolve().parent / "data"
 LAYOUT_FILE = DATA / "tartanvo_state_dict_layout.json"
 OUTPUTS_FILE = DATA / "tartanvo_golden_outputs.npz"
-REL_TOL = 2e-5
+REL_TOL = 5e-5
 """Largest ``rel_error`` of our CPU outputs against the golden vectors (the authors' code ran them): every CPU path
-measured 5.0e-6 to 8.3e-6 on the flow and 1.0e-6 to 1.6e-6 on the pose (session 16)."""
+measured 5.0e-6 to 8.3e-6 on the flow and 1.0e-6 to 1.6e-6 on the pose on the AMD host (session 16); 6x that
+leaves room for other CPUs' kernels."""
 GPU_REL_TOL = 1e-4
 """The same on a GPU (TF32 off; cuDNN picks its own algorithms): as close as the GPU's outputs must be to the CPU's."""
 

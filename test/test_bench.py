@@ -232,3 +232,34 @@ def test_the_node_latency_ratio_splits_into_the_paced_compute_and_the_node() -> 
     assert math.isclose(split["paced_p99_over_compute"] * split["p99_over_paced_p99"], split["p99_over_compute"])
     empty = latency_split(float("nan"), 12.0, 0.0)
     assert all(math.isnan(v) for v in empty.values())
+
+
+def test_the_node_benchmark_runs_the_node_in_its_own_domain_with_its_outputs_fenced_off(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Whatever ROS_DOMAIN_ID the caller has (a robot's, say): the node gets the benchmark's domain, localhost-only
+    discovery, remapped topics and no TF broadcast. Stopped at the node's start (nothing is run)."""
+    import subprocess
+
+    from tartanvo_ros import bench_node, checkpoint
+
+    started: dict = {}
+
+    class Started(Exception):
+        pass
+
+    def popen(args: list, env: dict, **kwargs: object) -> None:
+        started.update(args=args, env=env)
+        raise Started
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", "7")
+    monkeypatch.setattr(bench, "_rendered_frames", lambda frames: (None, None))
+    monkeypatch.setattr(checkpoint, "load_checkpoint", lambda path: None)
+    monkeypatch.setattr(bench_node, "_pipeline_compute_ms", lambda gray, k, model: 1.0)
+    monkeypatch.setattr(subprocess, "Popen", popen)
+    with pytest.raises(Started):
+        bench_node.run_node_benchmark(frames=2, domain_id=53)
+    env, args = started["env"], started["args"]
+    assert env["ROS_DOMAIN_ID"] == "53" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    remapped = {a.split(":=")[0]: a.split(":=")[1] for a in args if ":=" in a and not a.startswith("publish_")}
+    for topic in ("image", "camera_info", "/tartanvo/odom", "/tartanvo/pose", "/diagnostics"):
+        assert remapped[topic].startswith("/tartanvo_bench_"), topic
+    assert "publish_tf:=false" in args and "publish_path:=false" in args

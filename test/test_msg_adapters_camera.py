@@ -310,10 +310,15 @@ def test_camera_info_size_is_bounded_by_the_compressed_image_pixel_bound(flavor:
     assert side * side == MAX_DECODED_PIXELS
     model = CameraModel.from_camera_info(camera_info(flavor, width=side, height=side))
     assert (model.width, model.height) == (side, side)
-    with pytest.raises(CameraInfoError, match=f"size 8192x8193 is more than {MAX_DECODED_PIXELS} pixels"):
+    with pytest.raises(CameraInfoError, match=rf"size 8192x8193 \(after ROI and binning\) is more than {MAX_DECODED_PIXELS}"):
         CameraModel.from_camera_info(camera_info(flavor, width=side, height=side + 1))
-    with pytest.raises(CameraInfoError, match="size 10000000x10000000 is more than"):
+    with pytest.raises(CameraInfoError, match="size 10000000x10000000 .* is more than"):
         msg_adapters.usable_camera_model(camera_info(flavor, width=10_000_000, height=10_000_000), rectified=False)
+    # the bound is on the published images (the maps' size): a larger sensor binned or cropped below it is fine
+    binned = CameraModel.from_camera_info(camera_info(flavor, width=2 * side, height=2 * side, binning_x=2, binning_y=2))
+    assert (binned.width, binned.height) == (side, side)
+    cropped = CameraModel.from_camera_info(camera_info(flavor, width=2 * side, height=side, roi=(0, 0, side, side)))
+    assert (cropped.width, cropped.height) == (side, side)
 
 
 @pytest.mark.parametrize("distortion_model", ["plumb_bob", "rational_polynomial", "equidistant"])

@@ -238,6 +238,42 @@ def test_the_path_is_published_after_the_odometry_with_the_state_lock_released(m
     assert [p.header.stamp.nanosec for p in node._path] == [_stamp(2) % 10**9, _stamp(3) % 10**9]
 
 
+def test_a_path_built_before_a_reset_is_not_published_after_it(make_node):
+    """~/reset between the release of the state lock and the path's publication: the old trajectory's path stays
+    unpublished (the reset already answered), its odometry and pose went out before the reset."""
+    import threading
+
+    from std_srvs.srv import Trigger
+
+    node = make_node(publish_path=True)
+    node._session.estimate = lambda pair: _stub_motion(_turning_motion())
+    events: List[Tuple[str, bool, int]] = []
+    node._odom_pub, node._pose_pub = _Publisher("odom", node, events), _Publisher("pose", node, events)
+    node._path_pub = _Publisher("path", node, events)
+
+    class ResetFirst:
+        """The path lock, with a ~/reset getting it first once armed."""
+
+        def __init__(self) -> None:
+            self.lock, self.armed = threading.Lock(), False
+
+        def __enter__(self) -> None:
+            if self.armed:
+                self.armed = False
+                node._on_reset(Trigger.Request(), Trigger.Response())
+            self.lock.acquire()
+
+        def __exit__(self, *exc: Any) -> None:
+            self.lock.release()
+
+    node._path_lock = ResetFirst()
+    node._finish_or_drop(_job(1))
+    node._path_lock.armed = True
+    node._finish_or_drop(_job(2))
+    assert events == [("odom", True, 0), ("pose", True, 0), ("path", False, 1), ("odom", True, 0), ("pose", True, 0)]
+    assert len(node._path) == 0 and np.allclose(node._integrator.T_odom_base, np.eye(4))
+
+
 # ---- fixed scale: switching between speed and step at run time -------------------------------------------------------
 def test_fixed_scale_switches_between_speed_and_step_one_parameter_at_a_time(make_node):
     """Both > 0 is accepted and fixed_speed_mps takes precedence, so each switch works in single-parameter sets."""

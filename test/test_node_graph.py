@@ -50,8 +50,14 @@ def make_graph(checkpoint) -> Iterator[Any]:
         return g
 
     yield make
-    for g in graphs:
-        g.close()
+    errors = []
+    for g in graphs:  # every graph is closed, even after one fails to close
+        try:
+            g.close()
+        except Exception as exc:  # noqa: BLE001 - re-raised below
+            errors.append(exc)
+    if errors:
+        raise errors[0]
 
 
 def stamp_of(msg: Any) -> int:

@@ -104,10 +104,12 @@ def test_node_process_publishes_odometry_and_exits_cleanly_on_sigint(tmp_path):
             p = m.pose.pose.position
             assert all(math.isfinite(v) for v in (p.x, p.y, p.z))
     finally:
-        io.close()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        out = proc.communicate(timeout=30)[0]
+        try:
+            io.close()
+        finally:  # the node process is stopped even if the reader does not close cleanly
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+            out = proc.communicate(timeout=30)[0]
     assert proc.returncode == 0, out
     assert "Traceback" not in out, out
 
@@ -155,8 +157,10 @@ def test_node_process_exits_cleanly_on_sigterm(tmp_path):
     try:
         wait_until(lambda: io.node.count_publishers("/tartanvo/odom") >= 1 or proc.poll() is not None, STARTUP_S, "the node")
     finally:
-        io.close()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-        out = proc.communicate(timeout=30)[0]
+        try:
+            io.close()
+        finally:  # the node process is stopped even if the reader does not close cleanly
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+            out = proc.communicate(timeout=30)[0]
     assert proc.returncode == 0 and "Traceback" not in out, out

@@ -113,6 +113,23 @@ def test_comparison_folder_rule(tmp_path, names, fragment):
         assert fragment in str(info.value)
 
 
+def test_an_unreadable_folder_is_an_output_error_not_a_traceback(tmp_path, monkeypatch):
+    """A folder the user may not list (e.g. left by another user; simulated: the tests run as root here)."""
+    out = _make(tmp_path / "cmp", ["recA/metrics.json", "recB/"])
+    listing = Path.iterdir
+
+    def iterdir(self: Path):
+        if self.name == "recB":
+            raise PermissionError(13, "Permission denied", str(self))
+        return listing(self)
+
+    monkeypatch.setattr(Path, "iterdir", iterdir)
+    with pytest.raises(OutputError, match="cannot check .* before writing into it: .*Permission denied"):
+        check_comparison_folder(out)
+    with pytest.raises(OutputError, match="cannot check .* before replacing it: .*Permission denied"):
+        check_replaceable(out / "recB")
+
+
 def test_batch_refuses_a_foreign_out_folder_before_any_work(recordings, tmp_path, capsys):
     """No model load (the checkpoint does not exist), nothing written."""
     out = _make(tmp_path / "D", ["comparison.md", "notes.txt"])

@@ -19,6 +19,36 @@ def test_sample_writes_a_euroc_folder(tmp_path: Path, capsys) -> None:
     assert "mav0" in capsys.readouterr().out
 
 
+def test_sample_replaces_its_own_recording_whole_and_nothing_else(tmp_path: Path, capsys) -> None:
+    """A rerun with fewer frames leaves no stale image; a mav0 that tartanvo-synth did not write is refused in one
+    line; a failure while rendering leaves the previous recording as it was."""
+    import pytest
+
+    from tartanvo_ros.synthetic import euroc
+
+    assert main(["sample", "--out", str(tmp_path), "--frames", "4"]) == 0
+    assert main(["sample", "--out", str(tmp_path), "--frames", "2"]) == 0
+    images = sorted((tmp_path / "mav0" / "cam0" / "data").glob("*.png"))
+    assert len(images) == 2 and len((tmp_path / "mav0" / "cam0" / "data.csv").read_text().splitlines()) == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mav0"]  # no staging left behind
+    before = {p: p.read_bytes() for p in (tmp_path / "mav0").rglob("*") if p.is_file()}
+    with pytest.MonkeyPatch.context() as m:
+        def fail(*args: object) -> None:
+            raise OSError("disk full (simulated)")
+        m.setattr(euroc, "body_poses", fail)
+        assert main(["sample", "--out", str(tmp_path), "--frames", "3"]) == 1
+    assert {p: p.read_bytes() for p in (tmp_path / "mav0").rglob("*") if p.is_file()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mav0"]
+    foreign = tmp_path / "real"
+    (foreign / "mav0" / "cam0").mkdir(parents=True)
+    (foreign / "mav0" / "cam0" / "data.csv").write_text("#timestamp [ns],filename\n")
+    capsys.readouterr()
+    assert main(["sample", "--out", str(foreign), "--frames", "2"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "was not written by tartanvo-synth: not replaced" in err
+    assert (foreign / "mav0" / "cam0" / "data.csv").is_file() and not (foreign / "mav0" / "cam0" / "data").exists()
+
+
 def test_bag_and_training_subcommands(tmp_path: Path) -> None:
     assert main(["rosbag2", "--out", str(tmp_path / "rs"), "--profile", "realsense", "--storage", "sqlite3",
                  "--frames", "2", "--scale", "0.25"]) == 0

@@ -26,6 +26,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +37,7 @@ import numpy.typing as npt
 
 from tartanvo_ros.geometry import make_transform, matrix_from_quat_xyzw
 from tartanvo_ros.node_params import DEFAULT_CAMERA_TO_BASE, transform_from_camera_to_base
-from tartanvo_ros.replay.errors import LiveModeError, NoFramesError
+from tartanvo_ros.replay.errors import LiveModeError, NoFramesError, ReplayWarning
 from tartanvo_ros.replay.offline import Progress, RunResult, rectified_input
 from tartanvo_ros.replay.recording import RawFrame
 from tartanvo_ros.spinning import SpinStopTimeout, SpinThread
@@ -264,13 +265,23 @@ def run_live(
                 process.kill()
                 process.wait()
         log.unlink(missing_ok=True)
-        try:
-            spinner.stop()  # out of the wait set before the executor and the context go away
-        except SpinStopTimeout as exc:  # a callback still runs: shutting the executor down under it would crash it
-            raise LiveModeError(f"cannot shut the recorder down cleanly: {exc}") from exc
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
+        _shut_down(spinner, executor, context, failing=sys.exc_info()[1] is not None)
     return _result(stamps, recorder.odom, runtime, origin, not_sent)
+
+
+def _shut_down(spinner: SpinThread, executor: Any, context: Any, failing: bool) -> None:
+    """Stop spinning, then shut the executor and the context down. If a recorder callback outlasts the stop (it
+    would crash under a shut-down executor), both stay up: a ``LiveModeError``, or only a warning while another
+    error (``failing``) is already on its way out, so that it is the one reported."""
+    try:
+        spinner.stop()  # out of the wait set before the executor and the context go away
+    except SpinStopTimeout as exc:
+        if not failing:
+            raise LiveModeError(f"cannot shut the recorder down cleanly: {exc}") from exc
+        warnings.warn(f"the recorder was not shut down cleanly: {exc}", ReplayWarning)
+        return
+    executor.shutdown()
+    context.try_shutdown()
 
 
 def _result(

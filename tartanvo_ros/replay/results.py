@@ -65,13 +65,24 @@ def _is_replaceable(path: Path) -> bool:
 
 def check_replaceable(out: Path) -> None:
     """Raise :class:`OutputError` if ``out`` exists and is not empty nor a results folder of this harness."""
-    if not _is_replaceable(out):
+    try:
+        replaceable = _is_replaceable(out)
+    except OSError as exc:  # e.g. an unreadable folder
+        raise OutputError(f"cannot check {out} before replacing it: {exc}") from None
+    if not replaceable:
         raise OutputError(f"refusing to replace {out}: it exists and is not a tartanvo-replay results folder")
 
 
 def _check_folder_of_folders(out: Path, files: frozenset[str], required: str | None, what: str) -> None:
     """Raise :class:`OutputError` unless ``out`` is absent, empty, or holds only folders and ``files`` (``required``
     among them); hidden names (staging of this harness) are ignored."""
+    try:
+        _check_folder_entries(out, files, required, what)
+    except OSError as exc:  # e.g. an unreadable folder in it
+        raise OutputError(f"cannot check {out} before writing into it: {exc}") from None
+
+
+def _check_folder_entries(out: Path, files: frozenset[str], required: str | None, what: str) -> None:
     if not out.exists():
         return
     if not out.is_dir():

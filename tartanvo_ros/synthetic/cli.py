@@ -8,6 +8,9 @@ import sys
 import time
 from pathlib import Path
 
+from rosbags.rosbag1 import WriterError as Ros1WriterError
+from rosbags.rosbag2 import WriterError as Ros2WriterError
+
 from msg_adapters import CODECS
 
 from ..geometry import xyz_quat_xyzw
@@ -174,7 +177,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``tartanvo-synth``."""
     args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except (OSError, Ros1WriterError, Ros2WriterError) as exc:  # an output that exists or cannot be written: one line, no traceback
+        sys.stderr.write(f"tartanvo-synth: error: {exc}\n")
+        return 1
 
 
 if __name__ == "__main__":

@@ -14,6 +14,9 @@ Frames: R = world (z up), S = body = IMU frame, C = cam0 optical frame; the came
 """
 from __future__ import annotations
 
+import os
+import secrets
+import shutil
 from pathlib import Path
 
 import cv2
@@ -105,8 +108,45 @@ GT_SENSOR_YAML = (
 
 
 def write_euroc(out_dir: str | Path, spec: SequenceSpec, T_BS: npt.NDArray[np.float64] = EUROC_T_BS_CAM0) -> Path:
-    """Render ``spec`` into an EuRoC ASL folder ``out_dir/mav0``; returns the ``mav0`` path."""
+    """Render ``spec`` into an EuRoC ASL folder ``out_dir/mav0``; returns the ``mav0`` path.
+
+    Rendered into a hidden sibling and renamed into place, so an interrupted run leaves the previous recording or
+    none. An existing ``mav0`` is replaced only if this module wrote it; any other raises ``FileExistsError``.
+    """
     mav0 = Path(out_dir) / "mav0"
+    if mav0.exists() and not _written_here(mav0):
+        raise FileExistsError(f"{mav0} exists and was not written by tartanvo-synth: not replaced")
+    mav0.parent.mkdir(parents=True, exist_ok=True)
+    token = secrets.token_hex(8)
+    stage, old = mav0.parent / f".mav0.tmp-{token}", mav0.parent / f".mav0.old-{token}"
+    stage.mkdir()  # not mkdtemp (0700): the umask applies, as to any folder the user makes
+    try:
+        _write_mav0(stage, spec, T_BS)
+        if mav0.exists():
+            os.replace(mav0, old)
+        try:
+            os.replace(stage, mav0)
+        except BaseException:
+            if old.exists() and not mav0.exists():
+                os.replace(old, mav0)  # the previous recording back in place
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)  # gone already after the rename
+    return mav0
+
+
+def _written_here(mav0: Path) -> bool:
+    """True if ``mav0`` holds this module's ground-truth sensor.yaml (a tartanvo-synth recording)."""
+    marker = mav0 / "state_groundtruth_estimate0" / "sensor.yaml"
+    try:
+        return marker.read_text(encoding="utf-8") == GT_SENSOR_YAML
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def _write_mav0(mav0: Path, spec: SequenceSpec, T_BS: npt.NDArray[np.float64]) -> None:
+    """Every file of ``mav0`` (an existing, empty folder)."""
     cam_dir = mav0 / "cam0"
     data_dir = cam_dir / "data"
     gt_dir = mav0 / "state_groundtruth_estimate0"
@@ -130,5 +170,4 @@ def write_euroc(out_dir: str | Path, spec: SequenceSpec, T_BS: npt.NDArray[np.fl
         vals = [*T[:3, 3], w, x, y, z, *v] + [0.0] * 6
         rows.append(f"{stamp}," + ",".join(f"{val:.9g}" for val in vals))
     (gt_dir / "data.csv").write_text("\n".join(rows) + "\n")
-    (gt_dir / "sensor.yaml").write_text(GT_SENSOR_YAML)
-    return mav0
+    (gt_dir / "sensor.yaml").write_text(GT_SENSOR_YAML, encoding="utf-8")
