@@ -104,14 +104,21 @@ def test_node_process_publishes_odometry_and_exits_cleanly_on_sigint(tmp_path):
             p = m.pose.pose.position
             assert all(math.isfinite(v) for v in (p.x, p.y, p.z))
     finally:
-        try:
-            io.close()
-        finally:  # the node process is stopped even if the reader does not close cleanly
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-            out = proc.communicate(timeout=30)[0]
+        out = close_and_stop(io, proc, signal.SIGINT)
     assert proc.returncode == 0, out
     assert "Traceback" not in out, out
+
+
+def close_and_stop(io: Io, proc: subprocess.Popen, sig: int) -> str:
+    """Close the reader, then stop the node process with ``sig`` (even if the reader does not close cleanly);
+    returns the node's output."""
+    try:
+        io.close()
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(sig)
+        out = proc.communicate(timeout=30)[0]
+    return out
 
 
 def _send_info(io: Io) -> bool:
@@ -157,10 +164,5 @@ def test_node_process_exits_cleanly_on_sigterm(tmp_path):
     try:
         wait_until(lambda: io.node.count_publishers("/tartanvo/odom") >= 1 or proc.poll() is not None, STARTUP_S, "the node")
     finally:
-        try:
-            io.close()
-        finally:  # the node process is stopped even if the reader does not close cleanly
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-            out = proc.communicate(timeout=30)[0]
+        out = close_and_stop(io, proc, signal.SIGTERM)
     assert proc.returncode == 0 and "Traceback" not in out, out
