@@ -21,16 +21,25 @@ class _End:
     """Marks the end of the producer's stream."""
 
 
+class _Raised:
+    """Carries an exception the producer raised (an item that is itself an exception is yielded as an item)."""
+
+    def __init__(self, exc: BaseException) -> None:
+        self.exc = exc
+
+
 def run_ahead(items: Iterable[T], depth: int, name: str) -> Iterator[T]:
     """Yield ``items`` in order while a daemon thread named ``name`` produces them, at most ``depth`` ahead.
 
-    An exception raised while producing is re-raised here, after the items produced before it; closing or
-    abandoning the iterator stops the producer.
+    An exception raised while producing is re-raised here, after the items produced before it; closing the
+    iterator (``close()``, or its garbage collection) stops the producer. ``depth`` must be at least 1.
     """
-    slots: "queue.Queue[Union[T, BaseException, _End]]" = queue.Queue(maxsize=depth)
+    if depth < 1:
+        raise ValueError(f"run_ahead needs depth >= 1, got {depth}")
+    slots: "queue.Queue[Union[T, _Raised, _End]]" = queue.Queue(maxsize=depth)
     stop = threading.Event()
 
-    def put(item: "Union[T, BaseException, _End]") -> bool:
+    def put(item: "Union[T, _Raised, _End]") -> bool:
         while not stop.is_set():
             try:
                 slots.put(item, timeout=0.1)
@@ -45,7 +54,7 @@ def run_ahead(items: Iterable[T], depth: int, name: str) -> Iterator[T]:
                 if not put(item):
                     return
         except BaseException as exc:  # handed to the consumer, which re-raises it
-            put(exc)
+            put(_Raised(exc))
             return
         put(_End())
 
@@ -56,8 +65,8 @@ def run_ahead(items: Iterable[T], depth: int, name: str) -> Iterator[T]:
             item = slots.get()
             if isinstance(item, _End):
                 return
-            if isinstance(item, BaseException):
-                raise item
+            if isinstance(item, _Raised):
+                raise item.exc
             yield item
     finally:
         stop.set()

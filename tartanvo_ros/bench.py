@@ -16,7 +16,8 @@ its peak RSS is its own. Cases:
   default (``inference_backend="auto"``); ``official-optimised-torch``: the same path all in torch. On AMD CPUs the
   Winograd convolutions' products, their transforms' and the few-output layers' run through oneDNN
   (``products.use_onednn_products``); ``official-optimised-bmm`` runs them through ``torch.bmm`` / ``torch.mm`` (MKL)
-  instead, as on Intel CPUs.
+  instead, as on Intel CPUs, and nothing else: the context network's layers stay as this CPU runs them
+  (``pwcnet.DIRECT_DILATED_CONTEXT``), so the case isolates the products' library.
 - ``official-optimised-bf16``: the optimised path with the matching network under bf16 autocast
   (``precision="bf16"``), plus its deviation from fp32 on the first pair (same weights).
 - ``official-lockstep``: ``official-plain`` and ``official-optimised`` in two processes (same weights and frames,

@@ -211,12 +211,15 @@ def save_checkpoint(model: VONet, meta: ModelMetadata, path: PathLike, half: boo
 
 
 def atomic_torch_save(obj: object, path: Path) -> None:
-    """``torch.save`` to a temporary file beside ``path``, then rename: a crash never leaves a half-written file."""
+    """``torch.save`` to a temporary file beside ``path``, flushed to disk, then renamed: neither a crash nor a power
+    loss leaves a half-written file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             torch.save(obj, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:

@@ -213,7 +213,8 @@ class VOSession:
     (or after a restart). It raises ``InputError`` for an unusable frame: if the frame itself is unusable
     (bad image, stamp, size) the state is left as it was; if only the pair's motion failed (non-finite flow or
     pose), the frame still becomes the previous frame. Stages: ``admit`` (per-stream state, in frame order),
-    ``flow`` and ``estimate`` (no per-stream state); ``pipelined`` overlaps them across frames.
+    ``flow`` (no per-stream state) and ``estimate`` (in frame order: with ``motion: refined`` it keeps the last
+    refined motion as the next pair's third start); ``pipelined`` overlaps them across frames.
     """
 
     def __init__(self, model: VONet, config: Optional[PipelineConfig] = None) -> None:
@@ -486,7 +487,8 @@ def pipelined(
     A background thread admits frames in order (``VOSession.admit``) and hands each pair to ``workers`` flow threads
     (default ``recommended_matching_workers``), at most ``PIPELINE_DEPTH`` frames ahead; this thread runs ``estimate``
     in frame order. Results come in input order and equal those of calling ``process`` frame by frame. An exception
-    other than ``InputError`` from any stage is re-raised here; abandoning the iterator stops the threads.
+    other than ``InputError`` from any stage is re-raised here; closing the iterator (``close()``, or
+    its garbage collection) stops the threads.
     """
     n_workers = recommended_matching_workers(session.model) if workers is None else workers
     if n_workers < 1:

@@ -41,7 +41,7 @@ def test_onnx_runtime_gives_the_torch_networks_output(width):
 
 
 @needs_ort
-def test_runner_checks_its_input_and_keeps_the_weights_it_was_built_with():
+def test_runner_checks_its_input_and_follows_changes_of_the_weights():
     net = _net(0.25)
     runner = OnnxPoseNet(net, threads=1)
     with pytest.raises(ValueError, match=r"needs \(B, 4, 112, 160\) float32, got float64"):
@@ -51,8 +51,14 @@ def test_runner_checks_its_input_and_keeps_the_weights_it_was_built_with():
     x = np.random.default_rng(0).standard_normal((1, 4, 112, 160)).astype(np.float32)
     before = runner(x)
     with torch.no_grad():
-        net.voflow_trans[2].bias.add_(1.0)
-    np.testing.assert_array_equal(runner(x), before)  # documented: an export is a snapshot
+        net.voflow_trans[2].bias.add_(1.0)  # in place, as an optimiser step
+    after = runner(x)
+    with torch.inference_mode():
+        expected = net(torch.from_numpy(x)).numpy()
+    assert np.abs(after - before).max() > 0.5  # re-exported: the new weights, not the snapshot
+    np.testing.assert_allclose(after, expected, rtol=0, atol=1e-4 * np.abs(expected).max())
+    net.load_state_dict(_net(0.25).state_dict())  # loaded: a fresh copy of the same weights as at first
+    np.testing.assert_allclose(runner(x), before, rtol=0, atol=1e-4 * np.abs(before).max())
     with pytest.raises(BackendError, match="at least one thread"):
         OnnxPoseNet(net, threads=0)
 

@@ -262,6 +262,67 @@ def test_a_fresh_run_in_an_old_folder_starts_a_new_history(smoke_config: Path, o
     assert (Path(run.out_dir) / "history.jsonl").read_text().count("\n") == history.count("\n")
 
 
+def test_a_non_finite_batch_is_skipped_and_never_reaches_the_weights(smoke_config: Path, one_thread: None, tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """One NaN in one batch: that step is skipped (logged), the weights stay finite; a run of them stops training."""
+    from dataclasses import replace
+
+    from tartanvo_ros.training import trainer
+    from tartanvo_ros.training.config import load_config
+
+    run = replace(load_config(smoke_config), out_dir=str(tmp_path / "run"))  # pools exist (smoke test first)
+    clean = trainer.training_batch
+
+    def poisoned(step: int, config: object, sources: object) -> trainer.Batch:
+        batch = clean(step, config, sources)
+        if step == 1 or always:
+            batch.inputs[0, 0, 0, 0] = float("nan")
+        return batch
+
+    always = False
+    monkeypatch.setattr(trainer, "training_batch", poisoned)
+    lines: list = []
+    trainer.train(run, log=lines.append, max_new_steps=3)
+    state = torch.load(Path(run.out_dir) / "resume.pt", weights_only=True)
+    assert state["step"] == 3 and all(torch.isfinite(v).all() for v in state["model"].values())
+    assert sum("step 1: loss nan" in line and "the batch is skipped" in line for line in lines) == 1
+    always = True
+    monkeypatch.setattr(trainer, "MAX_NONFINITE_STEPS", 2)
+    with pytest.raises(FloatingPointError, match="2 batches in a row"):
+        trainer.train(replace(run, out_dir=str(tmp_path / "always")), log=lines.append)
+
+
+def test_a_fresh_run_drops_an_older_best_and_export_needs_one(smoke_config: Path, one_thread: None, tmp_path: Path) -> None:
+    """best.pt of an earlier run in the folder is not exported as this run's; a run that never validated exports
+    nothing (exit 1, one line)."""
+    from tartanvo_ros.training.cli import main
+
+    raw = yaml.safe_load(smoke_config.read_text())
+    raw["out_dir"] = str(tmp_path / "run")
+    first = tmp_path / "first.yaml"
+    first.write_text(yaml.safe_dump(raw))
+    assert main(["--config", str(first)]) == 0
+    assert (tmp_path / "run" / "best.pt").is_file()
+    (tmp_path / "run" / "resume.pt").unlink()  # the next call is a fresh run in the same folder
+    raw["train"]["max_minutes"] = 1e-9  # stopped before its first step: it never validates
+    second = tmp_path / "second.yaml"
+    second.write_text(yaml.safe_dump(raw))
+    export = tmp_path / "exported.pt"
+    assert main(["--config", str(second), "--export", str(export)]) == 1
+    assert not (tmp_path / "run" / "best.pt").exists() and not export.exists()
+
+
+def test_validation_scenes_must_not_be_training_scenes(smoke_config: Path, tmp_path: Path) -> None:
+    from tartanvo_ros.training.config import load_config
+
+    raw = yaml.safe_load(smoke_config.read_text())
+    raw["data"]["val_scenes"] = {"room": [100, 0]}  # room 0 is a training scene
+    path = tmp_path / "leak.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ValueError, match=r"val_scenes must not include training scenes, both have \[\('room', 0\)\]"):
+        load_config(path)
+
+
 def test_history_trim_keeps_records_up_to_the_step_and_drops_a_line_cut_short(tmp_path: Path) -> None:
     from tartanvo_ros.training.trainer import _trim_history
 

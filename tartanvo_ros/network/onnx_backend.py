@@ -6,8 +6,9 @@ run them faster than PyTorch on these 2-core machines (docs/speed_history.md: th
 ~4.7 ms on one thread, the published width 11.4 against 13.5 ms on two, the encoder ~26 against ~33 ms a frame), with
 the same outputs to ~1e-6 relative (pinned at 1e-4 by ``test/test_onnx_backend.py``).
 
-A runner is exported in memory when it is built, from the weights the module has at that moment: it does not follow
-later changes of the weights (build a new one after training or loading).
+A runner is exported in memory when it is built, and again on the first call after the module's weights changed
+(``load_state_dict``, an optimiser step, any in-place update: each parameter's storage and version counter are
+compared on every call, ~0.1 ms), so it never runs stale weights; a re-export takes ~1-2 s.
 """
 from __future__ import annotations
 
@@ -63,23 +64,39 @@ class _Runner:
             raise BackendError(f"ONNX Runtime needs at least one thread, got {threads}")
         if any(p.device.type != "cpu" for p in module.parameters()):
             raise BackendError("ONNX Runtime runs on the CPU here; the network's weights are on another device")
+        self.input_shape = tuple(example.shape[1:])
+        self._module, self._example, self._threads = module, example, threads
+        self._build()
+
+    def _build(self) -> None:
+        """Export the module's current weights and start an ONNX Runtime session on them."""
         import onnxruntime as ort
 
-        self.input_shape = tuple(example.shape[1:])
         options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
+        options.intra_op_num_threads = self._threads
         options.inter_op_num_threads = 1
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         options.log_severity_level = 3  # errors only: its warnings are not the node's to show
-        self._session = ort.InferenceSession(_export(module, example), options, providers=["CPUExecutionProvider"])
+        model = _export(self._module, self._example)
+        self._session = ort.InferenceSession(model, options, providers=["CPUExecutionProvider"])
         self._input = self._session.get_inputs()[0].name
+        self._weights = _weights_key(self._module)
 
     def _run(self, x: npt.NDArray[np.float32]) -> List[Any]:
         if x.dtype != np.float32 or x.ndim != len(self.input_shape) + 1 or tuple(x.shape[1:]) != self.input_shape:
             raise ValueError(f"the exported network needs (B, {', '.join(map(str, self.input_shape))}) float32, "
                              f"got {x.dtype} {x.shape}")
+        if _weights_key(self._module) != self._weights:  # trained or loaded since the export
+            self._build()
         return list(self._session.run(None, {self._input: np.ascontiguousarray(x)}))
+
+
+def _weights_key(module: nn.Module) -> Tuple[Tuple[int, int], ...]:
+    """Storage address and version counter of every parameter and buffer: changes with any update of the weights
+    (an inference tensor has no version counter: -1, it cannot be updated in place outside inference mode)."""
+    return tuple((t.data_ptr(), -1 if t.is_inference() else t._version)
+                 for t in (*module.parameters(), *module.buffers()))
 
 
 class OnnxPoseNet(_Runner):

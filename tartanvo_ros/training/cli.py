@@ -52,6 +52,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         config = replace(config, out_dir=args.out_dir)
     if args.max_minutes is not None:
         config = replace(config, train=replace(config.train, max_minutes=args.max_minutes))
+    if args.export and not config.intrinsics_layer:  # before the run, not after it
+        parser.error("--export needs a model with the intrinsics layer (the two-stage model requires it)")
     make_pools(config)
     if args.pool_only:
         return 0
@@ -59,8 +61,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     _log(f"best: step {best.get('step')} val_loss {best['val_loss']:.4f}")
     if args.export:
         src = Path(config.out_dir) / "best.pt"
-        if not config.intrinsics_layer:
-            parser.error("--export needs a model with the intrinsics layer (the two-stage model requires it)")
+        if not src.is_file():
+            _log(f"error: nothing to export: the run stopped before its first validation (val_every "
+                 f"{config.train.val_every} steps), so it wrote no {src}")
+            return 1
         load_checkpoint(src)  # refuse to export a file that does not load
         args.export.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(src, args.export)

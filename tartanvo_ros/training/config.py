@@ -152,11 +152,15 @@ def load_config(path: Path) -> RunConfig:
     unknown_model = set(model) - {"pose_width", "intrinsics_layer"}
     if unknown_model:
         raise ValueError(f"{path}: unknown model field(s) {sorted(unknown_model)}")
+    train_data, val_data = _data(data, "train_scenes", "data"), _data(data, "val_scenes", "data")
+    shared = sorted(set(train_data.scenes) & set(val_data.scenes))
+    if shared:
+        raise ValueError(f"{path}: data.val_scenes must not include training scenes, both have {shared}")
     return RunConfig(
         seed=int(raw["seed"]),
         out_dir=str(raw["out_dir"]),
-        train_data=_data(data, "train_scenes", "data"),
-        val_data=_data(data, "val_scenes", "data"),
+        train_data=train_data,
+        val_data=val_data,
         pose_width=float(model.get("pose_width", 0.25)),
         intrinsics_layer=bool(model.get("intrinsics_layer", True)),
         pool=pool,

@@ -25,13 +25,14 @@ from typing import Callable, Optional, Sequence
 import cv2
 import numpy as np
 import numpy.typing as npt
+import torch
 
 from ..checkpoint import default_checkpoint_path, load_checkpoint
 from ..errors import InputError
 from ..evaluation.metrics import align_poses, ate_errors, path_length
 from ..geometry import rotation_angle, se3_inverse
 from ..network.matching import DIS_PRESETS
-from ..pipeline import PipelineConfig, VOSession
+from ..pipeline import PipelineConfig, VOSession, recommended_torch_threads, use_recommended_opencv_threads
 from ..preprocess import Intrinsics
 from ..synthetic.camera import CameraSpec, realsense_infra1
 from ..synthetic.sequence import Sequence as SynthSequence
@@ -88,6 +89,8 @@ def session_row(model_path: Path, motion: str = "network", dis_preset: Optional[
     model = load_checkpoint(model_path, dis_preset=dis_preset)
 
     def run(images: Sequence[npt.NDArray[np.uint8]], stamps_ns: Sequence[int], k: Intrinsics) -> "list[Optional[FloatArray]]":
+        torch.set_num_threads(recommended_torch_threads(model))  # the node's threads, so ms/frame is the node's
+        use_recommended_opencv_threads(model)
         session = VOSession(model, PipelineConfig(motion=motion))
         out: list[Optional[FloatArray]] = []
         for i, (img, stamp) in enumerate(zip(images, stamps_ns)):

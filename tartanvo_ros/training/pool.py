@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from ..evaluation.io import atomic_write_text
 from ..network.matching import create_dis
 from ..preprocess import Intrinsics, NET_HEIGHT, NET_WIDTH
 from .data import PROFILES, DataConfig, PairSample, SceneBank, dis_sample, exact_sample
@@ -101,7 +102,7 @@ def generate_pool(config: DataConfig, out_dir: Path, count: int, seed: int, work
         if old != json.loads(json.dumps(manifest)):
             raise ValueError(f"{out_dir} holds a pool made with other settings; delete it or choose another folder")
     else:
-        mpath.write_text(json.dumps(manifest, indent=1))
+        atomic_write_text(mpath, json.dumps(manifest, indent=1))  # a cut-short manifest would refuse the pool later
     n_shards = (count + SHARD_SIZE - 1) // SHARD_SIZE
     todo = [s for s in range(n_shards) if not (out_dir / f"shard_{s:05d}.npz").exists()]
     done = (n_shards - len(todo)) * SHARD_SIZE

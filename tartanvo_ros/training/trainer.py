@@ -22,6 +22,7 @@ import torch
 import torch.nn as nn
 
 from ..checkpoint import ModelMetadata, atomic_torch_save, build_model, save_checkpoint
+from ..evaluation.io import atomic_write_text
 from ..network import FLOW_NORM, POSE_STD, VOFlowRes
 from ..preprocess import intrinsics_layer
 from .config import RunConfig
@@ -172,6 +173,8 @@ def _trim_history(path: Path, step: int) -> None:
     path.write_text("".join(line + "\n" for line in kept))
 
 
+MAX_NONFINITE_STEPS = 20
+"""Batches in a row with a non-finite loss or gradient (each skipped, the weights untouched) that stop a run."""
 COLLAPSE_SPREAD = 0.02
 """A validation set whose ``pred_spread`` is below this is reported as collapsed (one motion for every pair)."""
 
@@ -272,8 +275,10 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
         torch.set_rng_state(state["torch_rng"])
         step, best, elapsed_before = state["step"], state["best"], state["elapsed_s"]
         log(f"resumed at step {step} (best val_loss {best['val_loss']:.4f})")
+    else:  # a fresh run: an earlier run's best.pt in this folder is not this run's
+        (out / "best.pt").unlink(missing_ok=True)
     # Written once the pools loaded and a resume state was found compatible: it describes this folder's checkpoints.
-    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
+    atomic_write_text(out / "config.json", json.dumps(config.to_dict(), indent=1))
     _trim_history(out / "history.jsonl", step)
     fn = loss_fn(config)
     bar = ProgressBar(config.train.steps)
@@ -291,6 +296,7 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
                             "config": config.to_dict()}, resume)
 
     model.train()
+    skipped_in_a_row = 0
     limit_s = config.train.max_minutes * 60.0 if config.train.max_minutes else float("inf")
     while step < config.train.steps and elapsed() < limit_s and (max_new_steps is None or step - first < max_new_steps):
         batch = training_batch(step, config, sources)
@@ -300,7 +306,17 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
         loss = lt + lr_
         optim.zero_grad(set_to_none=True)
         loss.backward()
-        nn.utils.clip_grad_norm_(model.parameters(), config.train.grad_clip)
+        grad_norm = nn.utils.clip_grad_norm_(model.parameters(), config.train.grad_clip)
+        if not (torch.isfinite(loss) and torch.isfinite(grad_norm)):  # one bad batch must not poison every weight
+            skipped_in_a_row += 1
+            log(f"warning: step {step}: loss {loss.item()}, gradient norm {grad_norm.item()}: the batch is skipped")
+            if skipped_in_a_row >= MAX_NONFINITE_STEPS:
+                raise FloatingPointError(f"{skipped_in_a_row} batches in a row gave a non-finite loss or gradient "
+                                         f"(last at step {step}): stopped; resume.pt and best.pt hold the last good weights")
+            optim.zero_grad(set_to_none=True)
+            step += 1
+            continue
+        skipped_in_a_row = 0
         optim.step()
         step += 1
         cur = np.array([lt.item(), lr_.item()])
