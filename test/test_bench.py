@@ -251,6 +251,7 @@ def test_the_node_benchmark_runs_the_node_in_its_own_domain_with_its_outputs_fen
         raise Started
 
     monkeypatch.setenv("ROS_DOMAIN_ID", "7")
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")  # both restored afterwards, both overridden here
     monkeypatch.setattr(bench, "_rendered_frames", lambda frames: (None, None))
     monkeypatch.setattr(checkpoint, "load_checkpoint", lambda path: None)
     monkeypatch.setattr(bench_node, "_pipeline_compute_ms", lambda gray, k, model: 1.0)

@@ -157,6 +157,24 @@ def test_encoder_on_onnx_runtime_gives_the_torch_pyramid(golden_model):
 
 
 @needs_ort
+def test_encoder_follows_a_weight_change_made_while_it_runs_under_inference_mode():
+    """As a session encodes (under inference mode): the re-export happens there too and gives the new pyramid."""
+    from tartanvo_ros.network import VONet
+
+    torch.manual_seed(0)
+    matcher = VONet().eval().flowNet
+    image = torch.rand(1, 3, 448, 640, generator=torch.Generator().manual_seed(3))
+    with torch.inference_mode():
+        encoder = OnnxEncoder(matcher, 448, 640, threads=1)
+        before = encoder(image)[0]
+        with torch.inference_mode(False), torch.no_grad():
+            matcher.conv1a[0].weight.mul_(2.0)
+        after, expected = encoder(image)[0], matcher.encode(image)[0]
+    assert float((after - before).abs().max()) > 1e-2
+    assert float((after - expected).abs().max() / expected.abs().max()) < 1e-4
+
+
+@needs_ort
 def test_network_matcher_session_uses_onnx_runtime_for_encoder_and_pose_with_the_torch_results(golden_model):
     """PWC-Net through VOSession: the ONNX Runtime encoder and pose network against torch, flow and motion alike."""
     golden_model.metadata = ModelMetadata(matcher="network", pose_width=1.0)

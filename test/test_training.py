@@ -1,6 +1,7 @@
 """Training code: RCR consistency, loss invariances, determinism, a falling loss and the CLI smoke run."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -286,15 +287,21 @@ def test_a_non_finite_batch_is_skipped_and_never_reaches_the_weights(smoke_confi
     state = torch.load(Path(run.out_dir) / "resume.pt", weights_only=True)
     assert state["step"] == 3 and all(torch.isfinite(v).all() for v in state["model"].values())
     assert sum("step 1: loss nan" in line and "the batch is skipped" in line for line in lines) == 1
+    history = [json.loads(line) for line in (Path(run.out_dir) / "history.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in history] == [2]  # the skipped step 1 did not skip the validation at step 2
     always = True
     monkeypatch.setattr(trainer, "MAX_NONFINITE_STEPS", 2)
-    with pytest.raises(FloatingPointError, match="2 batches in a row"):
-        trainer.train(replace(run, out_dir=str(tmp_path / "always")), log=lines.append)
+    always_dir = tmp_path / "always"
+    with pytest.raises(FloatingPointError, match="2 batches in a row .* resume.pt holds the weights from before them"):
+        trainer.train(replace(run, out_dir=str(always_dir)), log=lines.append)
+    first = trainer.make_pose_net(run).state_dict()  # never stepped: the initial weights
+    saved = torch.load(always_dir / "resume.pt", weights_only=True)
+    assert saved["step"] == 2 and all(torch.equal(saved["model"][k], first[k]) for k in first)
 
 
 def test_a_fresh_run_drops_an_older_best_and_export_needs_one(smoke_config: Path, one_thread: None, tmp_path: Path) -> None:
-    """best.pt of an earlier run in the folder is not exported as this run's; a run that never validated exports
-    nothing (exit 1, one line)."""
+    """best.pt of an earlier run in the folder is not exported as this run's (it becomes best.previous.pt); a run that
+    never validated exports nothing (exit 1, one line)."""
     from tartanvo_ros.training.cli import main
 
     raw = yaml.safe_load(smoke_config.read_text())
@@ -308,8 +315,10 @@ def test_a_fresh_run_drops_an_older_best_and_export_needs_one(smoke_config: Path
     second = tmp_path / "second.yaml"
     second.write_text(yaml.safe_dump(raw))
     export = tmp_path / "exported.pt"
+    earlier = (tmp_path / "run" / "best.pt").read_bytes()
     assert main(["--config", str(second), "--export", str(export)]) == 1
     assert not (tmp_path / "run" / "best.pt").exists() and not export.exists()
+    assert (tmp_path / "run" / "best.previous.pt").read_bytes() == earlier  # kept, under another name
 
 
 def test_validation_scenes_must_not_be_training_scenes(smoke_config: Path, tmp_path: Path) -> None:

@@ -8,7 +8,8 @@ the same outputs to ~1e-6 relative (pinned at 1e-4 by ``test/test_onnx_backend.p
 
 A runner is exported in memory when it is built, and again on the first call after the module's weights changed
 (``load_state_dict``, an optimiser step, any in-place update: each parameter's storage and version counter are
-compared on every call, ~0.1 ms), so it never runs stale weights; a re-export takes ~1-2 s.
+compared on every call, ~0.1 ms); a re-export takes ~1-2 s. Writes through ``.data`` bypass the version counter and
+are not seen (as for ``network.derived``'s caches outside ``load_state_dict``, ``train``/``eval`` and ``to``).
 """
 from __future__ import annotations
 
@@ -134,7 +135,7 @@ class OnnxEncoder(_Runner):
 def _export(module: nn.Module, example: torch.Tensor) -> bytes:
     """``module`` as an ONNX model (bytes) in fp32, its first axis dynamic."""
     buffer = io.BytesIO()
-    with warnings.catch_warnings(), torch.no_grad():
+    with warnings.catch_warnings(), torch.inference_mode(False), torch.no_grad():  # a re-export may come under inference mode
         # Shape checks in the forward passes are constants for the traced shape (TracerWarning), and torch 2.13
         # announces the TorchScript-based exporter's deprecation: neither concerns the exported graph.
         warnings.simplefilter("ignore")

@@ -184,6 +184,7 @@ def run_live(
     process: Optional[subprocess.Popen[bytes]] = None
     executor = SingleThreadedExecutor(context=context)
     spinner = SpinThread(executor)
+    completed = False  # the run's body reached its end (else an error is on its way out)
     try:
         node = rclpy.create_node("tartanvo_replay", context=context)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -256,6 +257,7 @@ def run_live(
               or (recorder.handled() >= len(stamps) - len(not_sent) and recorder.all_odometry_arrived()),
               config.frame_timeout_s, process, "waiting for the last frame", log)
         runtime = time.perf_counter() - start
+        completed = True
     finally:
         if process is not None and process.poll() is None:
             process.terminate()
@@ -265,7 +267,7 @@ def run_live(
                 process.kill()
                 process.wait()
         log.unlink(missing_ok=True)
-        _shut_down(spinner, executor, context, failing=sys.exc_info()[1] is not None)
+        _shut_down(spinner, executor, context, failing=not completed)
     return _result(stamps, recorder.odom, runtime, origin, not_sent)
 
 

@@ -57,7 +57,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     make_pools(config)
     if args.pool_only:
         return 0
-    best = train(config, log=_log)
+    try:
+        best = train(config, log=_log)
+    except FloatingPointError as exc:  # diverged: said in one line, the last good weights are in resume.pt
+        _log(f"error: {exc}")
+        return 1
     _log(f"best: step {best.get('step')} val_loss {best['val_loss']:.4f}")
     if args.export:
         src = Path(config.out_dir) / "best.pt"

@@ -3,14 +3,16 @@
 Files in ``out_dir``: ``config.json`` (the run's settings), ``resume.pt`` (model, optimizer, step,
 torch RNG, best validation; rewritten every ``resume_every_s``), ``best.pt`` (best validation so far,
 the project's checkpoint format with full metadata, float16; for a model without intrinsics layer a
-plain state dict, since the two-stage model needs the layer) and ``history.jsonl`` (one line per
-validation). Batch ``n`` is drawn from ``numpy.random.default_rng([seed, 0, n])``, so a run is a
+plain state dict, since the two-stage model needs the layer; a fresh run moves an earlier run's to
+``best.previous.pt``) and ``history.jsonl`` (one line per validation). A batch with a non-finite loss or gradient
+is skipped (logged); ``MAX_NONFINITE_STEPS`` in a row stop the run. Batch ``n`` is drawn from ``numpy.random.default_rng([seed, 0, n])``, so a run is a
 deterministic function of its config and resuming continues the same sequence.
 """
 from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -173,6 +175,8 @@ def _trim_history(path: Path, step: int) -> None:
     path.write_text("".join(line + "\n" for line in kept))
 
 
+PREVIOUS_BEST = "best.previous.pt"
+"""Where a fresh run in a folder moves an earlier run's ``best.pt`` (replacing an older one of that name)."""
 MAX_NONFINITE_STEPS = 20
 """Batches in a row with a non-finite loss or gradient (each skipped, the weights untouched) that stop a run."""
 COLLAPSE_SPREAD = 0.02
@@ -275,8 +279,9 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
         torch.set_rng_state(state["torch_rng"])
         step, best, elapsed_before = state["step"], state["best"], state["elapsed_s"]
         log(f"resumed at step {step} (best val_loss {best['val_loss']:.4f})")
-    else:  # a fresh run: an earlier run's best.pt in this folder is not this run's
-        (out / "best.pt").unlink(missing_ok=True)
+    elif (out / "best.pt").exists():  # a fresh run: an earlier run's best.pt is not this run's, but it is kept
+        os.replace(out / "best.pt", out / PREVIOUS_BEST)
+        log(f"an earlier run's best.pt in {out} is now {PREVIOUS_BEST} (this fresh run writes its own best.pt)")
     # Written once the pools loaded and a resume state was found compatible: it describes this folder's checkpoints.
     atomic_write_text(out / "config.json", json.dumps(config.to_dict(), indent=1))
     _trim_history(out / "history.jsonl", step)
@@ -307,25 +312,28 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
         optim.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = nn.utils.clip_grad_norm_(model.parameters(), config.train.grad_clip)
-        if not (torch.isfinite(loss) and torch.isfinite(grad_norm)):  # one bad batch must not poison every weight
+        finite = bool(torch.isfinite(loss) and torch.isfinite(grad_norm))
+        if finite:
+            skipped_in_a_row = 0
+            optim.step()
+        else:  # one bad batch must not poison every weight: the step is skipped, the weights stay as they were
             skipped_in_a_row += 1
             log(f"warning: step {step}: loss {loss.item()}, gradient norm {grad_norm.item()}: the batch is skipped")
-            if skipped_in_a_row >= MAX_NONFINITE_STEPS:
-                raise FloatingPointError(f"{skipped_in_a_row} batches in a row gave a non-finite loss or gradient "
-                                         f"(last at step {step}): stopped; resume.pt and best.pt hold the last good weights")
             optim.zero_grad(set_to_none=True)
-            step += 1
-            continue
-        skipped_in_a_row = 0
-        optim.step()
         step += 1
-        cur = np.array([lt.item(), lr_.item()])
-        running = cur if running is None else 0.98 * running + 0.02 * cur
-        bar.update(step, first, f"loss_t {running[0]:.3f} loss_r {running[1]:.3f} lr {learning_rate(step - 1, config):.1e}")
+        if skipped_in_a_row >= MAX_NONFINITE_STEPS:
+            save_resume()  # the weights before those batches
+            raise FloatingPointError(f"{skipped_in_a_row} batches in a row gave a non-finite loss or gradient (the last "
+                                     f"at step {step - 1}): stopped; resume.pt holds the weights from before them")
+        if finite:
+            cur = np.array([lt.item(), lr_.item()])
+            running = cur if running is None else 0.98 * running + 0.02 * cur
+            bar.update(step, first, f"loss_t {running[0]:.3f} loss_r {running[1]:.3f} lr {learning_rate(step - 1, config):.1e}")
         if step % config.train.val_every == 0 or step == config.train.steps:
             metrics = validate(model, val_sets, config)
-            record = {"step": step, "elapsed_s": round(elapsed(), 1), "train_loss_t": float(running[0]),
-                      "train_loss_r": float(running[1]), **metrics}
+            train_loss = (None, None) if running is None else (float(running[0]), float(running[1]))
+            record = {"step": step, "elapsed_s": round(elapsed(), 1), "train_loss_t": train_loss[0],
+                      "train_loss_r": train_loss[1], **metrics}
             with open(out / "history.jsonl", "a") as fh:
                 fh.write(json.dumps(record) + "\n")
             log(f"step {step}: val_loss {metrics['val_loss']:.4f} " + " ".join(
