@@ -105,17 +105,27 @@ def test_long_gap_restarts_pairing(random_model):
 
 
 @pytest.mark.parametrize("motion", ["refined", "essential"])
-def test_geometric_motion_sources_run(random_model, motion):
+def test_geometric_motion_sources_find_a_forward_motion(random_model, motion):
+    """A camera moving forward past a textured plane: both flow-geometric sources give the forward direction (the
+    pose network's random weights do not matter to them)."""
+    from node_harness import FX, H, W, forward_frames
+
     session = VOSession(random_model, PipelineConfig(motion=motion))
+    k = Intrinsics(FX, FX, W / 2.0, H / 2.0, W, H)
+    first, second = forward_frames(2, step_m=0.15)
+    assert session.process(first, 0, k) is None
+    est = session.process(second, 50_000_000, k)
+    assert est is not None and np.all(np.isfinite(est.T_prev_curr))
+    assert est.T_prev_curr[2, 3] > 0.95  # unit translation along optical +z
+
+
+def test_the_essential_source_says_so_when_the_flow_has_no_essential_matrix(random_model):
+    """Two identical frames: no parallax, so no essential matrix; the pair fails with that reason."""
+    session = VOSession(random_model, PipelineConfig(motion="essential"))
     img = textured(1)
     session.process(img, 0, K752)
-    shifted = np.ascontiguousarray(np.roll(img, 2, axis=0))
-    try:
-        est = session.process(shifted, 1, K752)
-    except InputError as exc:  # a pure image shift can be degenerate for E; it must then say so
-        assert "essential matrix" in str(exc)
-        return
-    assert est is not None and np.all(np.isfinite(est.T_prev_curr))
+    with pytest.raises(InputError, match="essential matrix"):
+        session.process(img.copy(), 1, K752)
 
 
 def test_small_images_are_upscaled(random_model):

@@ -169,11 +169,15 @@ def test_noise_weighted_jacobian_matches_finite_differences_with_the_weights_hel
         np.testing.assert_allclose(jac[j], (plus - residual) * weight / h, rtol=1e-3, atol=1e-3)
 
 
-def test_degenerate_flow_gives_no_essential_matrix_and_refinement_keeps_its_start():
+def test_degenerate_flow_gives_no_essential_matrix_and_refinement_the_rotation_it_implies():
+    """Zero flow: no essential matrix; the refinement, started from a turning motion, ends at no rotation (what zero
+    flow says) with a finite unit translation (its direction is not observable)."""
     c = correspondences_from_flow(np.zeros((2, 112, 160)), K, stride=2)
     assert essential_matrix_motion(c, K) is None
+    assert rotation_angle(TRUTH[:3, :3]) > 1e-2  # the start does turn
     T, _ = refine_motion(c, TRUTH)
-    assert np.all(np.isfinite(T))
+    np.testing.assert_allclose(T[:3, :3], np.eye(3), rtol=0, atol=1e-9)
+    assert np.all(np.isfinite(T)) and np.linalg.norm(T[:3, 3]) == pytest.approx(1.0)
 
 
 # --- the flow's noise model (aperture problem) -------------------------------------------------------------

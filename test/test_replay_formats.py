@@ -273,11 +273,26 @@ def test_replay_benchmark_recording_plays_its_frames_back_and_forth(tmp_path):
     assert all(b - a == 50_000_000 for a, b in zip(stamps, stamps[1:]))
 
 
-def test_replay_benchmark_host_reference_times_one_thread_and_restores_opencv_threads():
+def test_replay_benchmark_host_reference_times_one_thread_and_restores_opencv_threads(monkeypatch):
     import cv2
 
+    from tartanvo_ros.network import matching
     from tartanvo_ros.replay.benchmark import dis_reference_ms
 
+    threads_in_calc: list = []
+    create = matching.create_dis
+
+    class Recording:
+        """The DIS object, noting OpenCV's thread count at each timed call."""
+
+        def __init__(self, preset: str) -> None:
+            self.dis = create(preset)
+
+        def calc(self, *args: object) -> object:
+            threads_in_calc.append(cv2.getNumThreads())
+            return self.dis.calc(*args)
+
+    monkeypatch.setattr(matching, "create_dis", Recording)
     rng = np.random.default_rng(0)
     first = cv2.GaussianBlur((rng.random((480, 752)) * 255).astype(np.uint8), (0, 0), 2.0)
     second = np.ascontiguousarray(np.roll(first, 2, axis=1))
@@ -288,4 +303,5 @@ def test_replay_benchmark_host_reference_times_one_thread_and_restores_opencv_th
         assert cv2.getNumThreads() == 2
     finally:
         cv2.setNumThreads(before)
+    assert threads_in_calc == [1, 1, 1]
     assert np.isfinite(ms) and ms > 0

@@ -46,3 +46,4 @@ def test_read_ahead_is_bounded_and_abandoning_stops_the_reader():
     assert len(produced) <= PREFETCH_DEPTH + 2  # the queue plus the one in hand
     it.close()
     assert len(produced) < 1000
+    assert not any(t.name == "replay-reader" and t.is_alive() for t in threading.enumerate())  # the reader stopped

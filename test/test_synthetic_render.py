@@ -1,6 +1,8 @@
 """Renderer, exact flow and camera models of the synthetic recordings agree with images and geometry."""
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -93,18 +95,18 @@ def test_distortion_round_trip_and_opencv_agreement(camera: CameraSpec) -> None:
 
 
 def test_depth_is_optical_z_of_the_hit_point() -> None:
-    """A camera facing a wall of the room at a known distance sees that distance as depth."""
-    scene = build_scene("room", 0)
-    camera = pinhole(64, 48, 60.0)
-    r = Renderer(scene, camera)
-    # optical z along world +x, camera at x = 5 of a 10 m long room: the +x wall is 5 m ahead
+    """A camera facing a wall of the empty room at 5 m sees depth 5 m on every pixel of that wall: optical z, not the
+    range (up to 5 / cos(30 deg) = 5.77 m at the image's sides)."""
+    shell = dataclasses.replace(build_scene("room", 0), boxes=build_scene("room", 0).boxes[:1])  # walls only
+    assert shell.boxes[0].hi[0] == 10.0
+    r = Renderer(shell, pinhole(64, 48, 60.0))
+    # optical z along world +x from x = 5, halfway up the 3.5 m room: the middle rows all end on the +x wall
     T = np.eye(4)
     T[:3, :3] = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-    T[:3, 3] = (5.0, 4.0, 3.2)  # above the furniture, below the ceiling (3.5 m)
-    res = r.render(T)
-    center = res.depth[20:28, 28:36]
-    assert np.allclose(center, 5.0, atol=1e-4) or np.all(center <= 5.0 + 1e-4)
-    assert np.all(res.depth > 0)
+    T[:3, 3] = (5.0, 4.0, 1.75)
+    depth = r.render(T).depth
+    np.testing.assert_allclose(depth[20:28, :], 5.0, rtol=0, atol=1e-4)  # the whole width, sides included
+    assert np.all(depth > 0) and depth.max() <= 5.0 + 1e-4  # floor and ceiling are nearer, nothing is further
 
 
 def test_rendering_is_deterministic_and_textured() -> None:
