@@ -299,7 +299,7 @@ def test_a_non_finite_batch_is_skipped_and_never_reaches_the_weights(smoke_confi
     assert saved["step"] == 2 and all(torch.equal(saved["model"][k], first[k]) for k in first)
 
 
-def test_a_fresh_run_drops_an_older_best_and_export_needs_one(smoke_config: Path, one_thread: None, tmp_path: Path) -> None:
+def test_a_fresh_run_keeps_an_older_best_aside_and_export_needs_its_own(smoke_config: Path, one_thread: None, tmp_path: Path) -> None:
     """best.pt of an earlier run in the folder is not exported as this run's (it becomes best.previous.pt); a run that
     never validated exports nothing (exit 1, one line)."""
     from tartanvo_ros.training.cli import main
@@ -319,6 +319,41 @@ def test_a_fresh_run_drops_an_older_best_and_export_needs_one(smoke_config: Path
     assert main(["--config", str(second), "--export", str(export)]) == 1
     assert not (tmp_path / "run" / "best.pt").exists() and not export.exists()
     assert (tmp_path / "run" / "best.previous.pt").read_bytes() == earlier  # kept, under another name
+
+
+def test_a_diverged_run_is_one_line_and_exit_1(smoke_config: Path, one_thread: None, tmp_path: Path, capsys,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    from tartanvo_ros.training import trainer
+    from tartanvo_ros.training.cli import main
+
+    clean = trainer.training_batch
+
+    def poisoned(step: int, config: object, sources: object) -> trainer.Batch:
+        batch = clean(step, config, sources)
+        batch.inputs[0, 0, 0, 0] = float("nan")
+        return batch
+
+    monkeypatch.setattr(trainer, "training_batch", poisoned)
+    monkeypatch.setattr(trainer, "MAX_NONFINITE_STEPS", 3)
+    capsys.readouterr()
+    assert main(["--config", str(smoke_config), "--out-dir", str(tmp_path / "run")]) == 1
+    errors = [line for line in capsys.readouterr().err.splitlines() if "error:" in line]
+    assert len(errors) == 1 and "3 batches in a row gave a non-finite loss or gradient" in errors[0]
+    # the validation at step 2 (val_every 2) still ran before the stop at step 3
+    history = [json.loads(line) for line in (tmp_path / "run" / "history.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in history] == [2] and history[0]["train_loss_t"] is None
+
+
+def test_the_ablation_table_shows_missing_losses_and_failed_variants() -> None:
+    from tartanvo_ros.training.ablation import table
+
+    metrics = {f"{split}/{key}": 0.5 for split in ("exact_rcr", "exact_full")
+               for key in ("updir_t", "loss_r", "rot_err_deg_median")}
+    text = table({"a": {"step": 250, "train_loss_t": None, "train_loss_r": 0.25, **metrics},
+                  "b": {"failed": "20 batches in a row gave a non-finite loss"}})
+    rows = text.splitlines()[2:]
+    assert rows[0] == "| a | 250 | n/a | 0.250 | 0.500 / 0.500 / 0.500 | 0.500 / 0.500 / 0.500 |"
+    assert rows[1].startswith("| b | x (20 batches in a row") and len(rows) == 2
 
 
 def test_validation_scenes_must_not_be_training_scenes(smoke_config: Path, tmp_path: Path) -> None:

@@ -38,15 +38,24 @@ def variant_config(base: RunConfig, name: str) -> RunConfig:
                    train=replace(base.train, rcr=rcr, loss=str(v["loss"])))
 
 
+def _cell(value: Optional[float]) -> str:
+    """``0.123``, or ``n/a`` for a value the run has not got (no finite training batch yet, no validation)."""
+    return "n/a" if value is None else f"{value:.3f}"
+
+
 def table(rows: "dict[str, dict]") -> str:
-    """Markdown table of the best validation record of each variant."""
+    """Markdown table of the best validation record of each variant (a variant without one: its reason)."""
     head = ("| variant | steps | train loss_t | train loss_r | held-out RCR: updir_t / loss_r / rot (deg) | "
             "held-out no RCR: updir_t / loss_r / rot (deg) |\n|---|---|---|---|---|---|\n")
     lines = []
     for name, r in rows.items():
-        cells = [f"{r['exact_rcr/updir_t']:.3f} / {r['exact_rcr/loss_r']:.3f} / {r['exact_rcr/rot_err_deg_median']:.3f}",
-                 f"{r['exact_full/updir_t']:.3f} / {r['exact_full/loss_r']:.3f} / {r['exact_full/rot_err_deg_median']:.3f}"]
-        lines.append(f"| {name} | {r['step']} | {r['train_loss_t']:.3f} | {r['train_loss_r']:.3f} | {cells[0]} | {cells[1]} |")
+        if "failed" in r or "step" not in r:
+            lines.append(f"| {name} | x ({r.get('failed', 'no validation')}) | | | | |")
+            continue
+        cells = [" / ".join(_cell(r.get(f"{split}/{key}")) for key in ("updir_t", "loss_r", "rot_err_deg_median"))
+                 for split in ("exact_rcr", "exact_full")]
+        lines.append(f"| {name} | {r['step']} | {_cell(r.get('train_loss_t'))} | {_cell(r.get('train_loss_r'))} | "
+                     f"{cells[0]} | {cells[1]} |")
     return head + "\n".join(lines) + "\n"
 
 
@@ -60,7 +69,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rows = {}
     for name in args.only or VARIANTS:
         _log(f"ablation variant {name!r}")
-        rows[name] = train(variant_config(base, name), log=_log)
+        try:
+            rows[name] = train(variant_config(base, name), log=_log)
+        except FloatingPointError as exc:  # one diverged variant does not stop the others
+            _log(f"ablation variant {name!r} failed: {exc}")
+            rows[name] = {"failed": str(exc)}
     out = Path(base.out_dir)
     (out / "ablation.json").write_text(json.dumps(rows, indent=1))
     (out / "ablation.md").write_text(table(rows))

@@ -66,8 +66,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.export:
         src = Path(config.out_dir) / "best.pt"
         if not src.is_file():
-            _log(f"error: nothing to export: the run stopped before its first validation (val_every "
-                 f"{config.train.val_every} steps), so it wrote no {src}")
+            _log(f"error: nothing to export: no {src} (the run stopped before its first validation, every "
+                 f"{config.train.val_every} steps, or no validation loss was finite)")
             return 1
         load_checkpoint(src)  # refuse to export a file that does not load
         args.export.parent.mkdir(parents=True, exist_ok=True)

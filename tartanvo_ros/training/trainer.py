@@ -269,6 +269,7 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
     model = make_pose_net(config)
     optim = torch.optim.Adam(model.parameters(), lr=config.train.lr, weight_decay=config.train.weight_decay)
     step, best, elapsed_before = 0, {"val_loss": float("inf")}, 0.0
+    resumed_loss: Optional[list] = None
     resume = out / "resume.pt"
     if resume.exists():
         state = torch.load(resume, map_location="cpu", weights_only=True)
@@ -278,6 +279,7 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
         optim.load_state_dict(state["optim"])
         torch.set_rng_state(state["torch_rng"])
         step, best, elapsed_before = state["step"], state["best"], state["elapsed_s"]
+        resumed_loss = state.get("running_loss")  # absent in resume files of older versions
         log(f"resumed at step {step} (best val_loss {best['val_loss']:.4f})")
     elif (out / "best.pt").exists():  # a fresh run: an earlier run's best.pt is not this run's, but it is kept
         os.replace(out / "best.pt", out / PREVIOUS_BEST)
@@ -290,7 +292,7 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
     t_start = time.perf_counter()
     last_save = t_start
     first = step
-    running: Optional[np.ndarray] = None
+    running: Optional[np.ndarray] = None if resumed_loss is None else np.asarray(resumed_loss, dtype=np.float64)
 
     def elapsed() -> float:
         return elapsed_before + time.perf_counter() - t_start
@@ -298,6 +300,7 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
     def save_resume() -> None:
         atomic_torch_save({"model": model.state_dict(), "optim": optim.state_dict(), "step": step,
                             "torch_rng": torch.get_rng_state(), "best": best, "elapsed_s": elapsed(),
+                            "running_loss": None if running is None else running.tolist(),
                             "config": config.to_dict()}, resume)
 
     model.train()
@@ -321,10 +324,6 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
             log(f"warning: step {step}: loss {loss.item()}, gradient norm {grad_norm.item()}: the batch is skipped")
             optim.zero_grad(set_to_none=True)
         step += 1
-        if skipped_in_a_row >= MAX_NONFINITE_STEPS:
-            save_resume()  # the weights before those batches
-            raise FloatingPointError(f"{skipped_in_a_row} batches in a row gave a non-finite loss or gradient (the last "
-                                     f"at step {step - 1}): stopped; resume.pt holds the weights from before them")
         if finite:
             cur = np.array([lt.item(), lr_.item()])
             running = cur if running is None else 0.98 * running + 0.02 * cur
@@ -353,6 +352,10 @@ def train(config: RunConfig, log: Callable[[str], None] = lambda s: None, max_ne
         elif time.perf_counter() - last_save > config.train.resume_every_s:
             save_resume()
             last_save = time.perf_counter()
+        if skipped_in_a_row >= MAX_NONFINITE_STEPS:  # after this step's validation, so none is left out
+            save_resume()  # the weights from before those batches
+            raise FloatingPointError(f"{skipped_in_a_row} batches in a row gave a non-finite loss or gradient (the last "
+                                     f"at step {step - 1}): stopped; resume.pt holds the weights from before them")
     save_resume()
     log(f"stopped at step {step} after {elapsed() / 60:.1f} min; best val_loss {best['val_loss']:.4f} at step {best.get('step')}")
     return best
