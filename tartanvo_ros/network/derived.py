@@ -15,6 +15,12 @@ import torch
 import torch.nn as nn
 
 
+def weight_version(weight: torch.Tensor) -> Tuple[int, int]:
+    """``(storage address, version counter)`` of a weight: changes with every autograd-visible update (an inference
+    tensor has no version counter: -1)."""
+    return weight.data_ptr(), (weight._version if not weight.is_inference() else -1)
+
+
 def _clear_derived(module: "DerivedWeights", *_: object) -> None:
     module._derived.clear()
 
@@ -38,7 +44,7 @@ class DerivedWeights(nn.Module):
     def derived(self, key: Hashable, weight: torch.Tensor, fn: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
         """``fn(weight)`` (computed without autograd), cached under ``key`` (a layer name or the layer) while the
         weight is unchanged."""
-        version = (weight.data_ptr(), weight._version if not weight.is_inference() else -1)
+        version = weight_version(weight)
         cached = self._derived.get(key)
         if cached is None or cached[:2] != version:
             with torch.no_grad():

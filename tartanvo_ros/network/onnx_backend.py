@@ -25,6 +25,7 @@ import torch
 import torch.nn as nn
 
 from ..errors import TartanVOError
+from .derived import weight_version
 from .voflowres import INPUT_HEIGHT, INPUT_WIDTH, VOFlowRes
 
 BACKENDS = ("auto", "torch", "onnxruntime")
@@ -94,10 +95,8 @@ class _Runner:
 
 
 def _weights_key(module: nn.Module) -> Tuple[Tuple[int, int], ...]:
-    """Storage address and version counter of every parameter and buffer: changes with any update of the weights
-    (an inference tensor has no version counter: -1, it cannot be updated in place outside inference mode)."""
-    return tuple((t.data_ptr(), -1 if t.is_inference() else t._version)
-                 for t in (*module.parameters(), *module.buffers()))
+    """``derived.weight_version`` of every parameter and buffer: changes with any update of the weights."""
+    return tuple(weight_version(t) for t in (*module.parameters(), *module.buffers()))
 
 
 class OnnxPoseNet(_Runner):
