@@ -8,13 +8,15 @@
 
 Seconds are parsed as decimals, so stamps keep full nanosecond precision; they are written as
 ``<seconds>.<9 digits>``. Every writer replaces its file atomically (temp file in the same directory,
-then ``os.replace``), so a reader never sees a half-written file.
+then ``os.replace``), so a reader never sees a half-written file; ``replace_folder`` does the same for a folder.
 """
 from __future__ import annotations
 
 import json
 import os
 import secrets
+import shutil
+import tempfile
 from collections.abc import Iterator, Mapping
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
@@ -52,6 +54,25 @@ def atomic_write_bytes(path: PathLike, data: bytes) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def replace_folder(stage: Path, out: Path) -> None:
+    """Rename the finished folder ``stage`` to ``out`` (same parent); an existing ``out`` is moved aside first, deleted
+    after the rename, and put back if the rename fails or is interrupted (``KeyboardInterrupt`` included)."""
+    if not out.exists():
+        os.replace(stage, out)
+        return
+    old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+    previous = old / "previous"
+    try:
+        os.replace(out, previous)
+        os.replace(stage, out)
+    except BaseException:
+        if previous.exists() and not out.exists():
+            os.replace(previous, out)  # if this fails too, ``old`` keeps the previous folder
+        shutil.rmtree(old, ignore_errors=True)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def atomic_write_text(path: PathLike, text: str) -> None:

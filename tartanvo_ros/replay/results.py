@@ -17,10 +17,8 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import secrets
 import shutil
-import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -29,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from msg_adapters import odometry_msg
-from tartanvo_ros.evaluation.io import write_json, write_tum
+from tartanvo_ros.evaluation.io import replace_folder, write_json, write_tum
 from tartanvo_ros.evaluation.metrics import align_poses
 from tartanvo_ros.evaluation.plots import plot_evaluation
 from tartanvo_ros.evaluation.report import SUMMARY_KEYS, summary_markdown
@@ -153,23 +151,9 @@ def staged_dir(out: Path) -> Iterator[Path]:
 
 
 def _replace(stage: Path, out: Path) -> None:
-    """Rename ``stage`` to ``out``; an existing ``out`` is moved aside first and restored if the rename fails or is
-    interrupted (``KeyboardInterrupt`` included)."""
+    """``replace_folder``, its failure an :class:`OutputError` (the previous results stay)."""
     try:
-        if not out.exists():
-            os.replace(stage, out)
-            return
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        previous = old / "previous"
-        try:
-            os.replace(out, previous)
-            os.replace(stage, out)
-        except BaseException:
-            if previous.exists() and not out.exists():
-                os.replace(previous, out)  # if this fails too, ``old`` keeps the previous results
-            shutil.rmtree(old, ignore_errors=True)
-            raise
-        shutil.rmtree(old, ignore_errors=True)
+        replace_folder(stage, out)
     except OSError as exc:
         raise OutputError(f"cannot move the results into {out}: {exc}") from exc
 

@@ -14,7 +14,6 @@ Frames: R = world (z up), S = body = IMU frame, C = cam0 optical frame; the came
 """
 from __future__ import annotations
 
-import os
 import secrets
 import shutil
 from pathlib import Path
@@ -23,6 +22,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from ..evaluation.io import replace_folder
 from ..geometry import quat_xyzw_from_matrix, se3_inverse
 from .camera import CameraSpec
 from .sequence import Sequence, SequenceSpec
@@ -117,20 +117,11 @@ def write_euroc(out_dir: str | Path, spec: SequenceSpec, T_BS: npt.NDArray[np.fl
     if mav0.exists() and not _written_here(mav0):
         raise FileExistsError(f"{mav0} exists and was not written by tartanvo-synth: not replaced")
     mav0.parent.mkdir(parents=True, exist_ok=True)
-    token = secrets.token_hex(8)
-    stage, old = mav0.parent / f".mav0.tmp-{token}", mav0.parent / f".mav0.old-{token}"
+    stage = mav0.parent / f".mav0.tmp-{secrets.token_hex(8)}"
     stage.mkdir()  # not mkdtemp (0700): the umask applies, as to any folder the user makes
     try:
         _write_mav0(stage, spec, T_BS)
-        if mav0.exists():
-            os.replace(mav0, old)
-        try:
-            os.replace(stage, mav0)
-        except BaseException:
-            if old.exists() and not mav0.exists():
-                os.replace(old, mav0)  # the previous recording back in place
-            raise
-        shutil.rmtree(old, ignore_errors=True)
+        replace_folder(stage, mav0)
     finally:
         shutil.rmtree(stage, ignore_errors=True)  # gone already after the rename
     return mav0
